@@ -1,0 +1,1 @@
+"""Core of the teleoperation HIL emulator: plant models, drive physics, wire format, loop, metrics."""

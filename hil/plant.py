@@ -1,0 +1,143 @@
+"""Plant models shared by the drive emulator and the offline engine.
+
+A *world* is everything physical behind one servo drive: the device's mechanics and whatever it
+touches (the operator's hand on the master, the environment on the slave). The drive applies an
+actuator force u (N), the world advances in time, and the drive samples position (m), velocity
+(m/s) and the force sensor (N).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+
+@dataclass(frozen=True)
+class WorldSample:
+    """What the drive's sensors see at one instant (SI units)."""
+
+    time_s: float
+    position_m: float
+    velocity_mps: float
+    force_n: float
+
+
+class World(Protocol):
+    """The physics behind one drive axis."""
+
+    @property
+    def time_s(self) -> float: ...
+
+    def advance(self, actuator_force_n: float, dt_s: float) -> None:
+        """Advance by dt_s (s) with the actuator force held at actuator_force_n (N)."""
+
+    def sense(self) -> WorldSample:
+        """Sample the sensors now, with the actuator force of the last advance still applied."""
+
+
+def _expm2(a: tuple[float, float, float, float], dt: float) -> tuple[float, ...]:
+    """exp(A dt) and int_0^dt exp(A s) ds for a 2x2 A, by scaling and squaring a Taylor series.
+
+    Returns (phi00, phi01, phi10, phi11, gam00, gam01, gam10, gam11).
+    """
+    a00, a01, a10, a11 = (v * dt for v in a)
+    norm = max(abs(a00) + abs(a01), abs(a10) + abs(a11))
+    squarings = max(0, math.ceil(math.log2(norm / 0.25))) if norm > 0.25 else 0
+    scale = 2.0**-squarings
+    m = (a00 * scale, a01 * scale, a10 * scale, a11 * scale)
+    h = dt * scale
+    # phi = sum m^n / n!,  gam = h * sum m^n / (n+1)!
+    phi = [1.0, 0.0, 0.0, 1.0]
+    gam = [h, 0.0, 0.0, h]
+    term = [1.0, 0.0, 0.0, 1.0]
+    for n in range(1, 20):
+        term = [
+            (term[0] * m[0] + term[1] * m[2]) / n,
+            (term[0] * m[1] + term[1] * m[3]) / n,
+            (term[2] * m[0] + term[3] * m[2]) / n,
+            (term[2] * m[1] + term[3] * m[3]) / n,
+        ]
+        phi = [p + t for p, t in zip(phi, term, strict=True)]
+        gam = [g + h * t / (n + 1) for g, t in zip(gam, term, strict=True)]
+    for _ in range(squarings):
+        # gam(2h) = gam(h) + phi(h) gam(h);  phi(2h) = phi(h)^2
+        gam = [
+            gam[0] + phi[0] * gam[0] + phi[1] * gam[2],
+            gam[1] + phi[0] * gam[1] + phi[1] * gam[3],
+            gam[2] + phi[2] * gam[0] + phi[3] * gam[2],
+            gam[3] + phi[2] * gam[1] + phi[3] * gam[3],
+        ]
+        phi = [
+            phi[0] * phi[0] + phi[1] * phi[2],
+            phi[0] * phi[1] + phi[1] * phi[3],
+            phi[2] * phi[0] + phi[3] * phi[2],
+            phi[2] * phi[1] + phi[3] * phi[3],
+        ]
+    return (*phi, *gam)
+
+
+class MassSpringDamper:
+    """M a + B v + K x = F with F held over each step; integrated exactly (zero-order hold).
+
+    mass_kg > 0, damping_nspm >= 0 (N s/m), stiffness_npm >= 0 (N/m).
+    """
+
+    def __init__(
+        self,
+        mass_kg: float,
+        damping_nspm: float,
+        stiffness_npm: float = 0.0,
+        position_m: float = 0.0,
+        velocity_mps: float = 0.0,
+    ) -> None:
+        if not mass_kg > 0:
+            raise ValueError(f"mass_kg must be > 0, got {mass_kg}")
+        self.mass_kg = mass_kg
+        self.damping_nspm = damping_nspm
+        self.stiffness_npm = stiffness_npm
+        self.position_m = position_m
+        self.velocity_mps = velocity_mps
+        self._cache: dict[float, tuple[float, ...]] = {}
+
+    def acceleration(self, force_n: float) -> float:
+        """Acceleration (m/s^2) under force_n now."""
+        return (
+            force_n - self.damping_nspm * self.velocity_mps - self.stiffness_npm * self.position_m
+        ) / self.mass_kg
+
+    def _discretisation(self, dt_s: float) -> tuple[float, ...]:
+        d = self._cache.get(dt_s)
+        if d is None:
+            a = (0.0, 1.0, -self.stiffness_npm / self.mass_kg, -self.damping_nspm / self.mass_kg)
+            p00, p01, p10, p11, _g00, g01, _g10, g11 = _expm2(a, dt_s)
+            # input matrix is (0, 1/M): only the second column of gam is used
+            d = (p00, p01, p10, p11, g01 / self.mass_kg, g11 / self.mass_kg)
+            if len(self._cache) > 64:
+                self._cache.clear()
+            self._cache[dt_s] = d
+        return d
+
+    def advance(self, force_n: float, dt_s: float) -> None:
+        """Advance by dt_s (s) with force_n (N) held."""
+        p00, p01, p10, p11, b0, b1 = self._discretisation(dt_s)
+        x, v = self.position_m, self.velocity_mps
+        self.position_m = p00 * x + p01 * v + b0 * force_n
+        self.velocity_mps = p10 * x + p11 * v + b1 * force_n
+
+
+@dataclass(frozen=True)
+class Impedance:
+    """A mass-damper-spring impedance: mass_kg (kg), damping_nspm (N s/m), stiffness_npm (N/m)."""
+
+    mass_kg: float
+    damping_nspm: float
+    stiffness_npm: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.mass_kg > 0:
+            raise ValueError(f"mass_kg must be > 0, got {self.mass_kg}")
+        if self.damping_nspm < 0:
+            raise ValueError(f"damping_nspm must be >= 0, got {self.damping_nspm}")
+        if self.stiffness_npm < 0:
+            raise ValueError(f"stiffness_npm must be >= 0, got {self.stiffness_npm}")

@@ -1,0 +1,1 @@
+"""Master side: sliding mode impedance controller, virtual operator, device world, station process."""

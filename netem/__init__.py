@@ -1,0 +1,1 @@
+"""Latency injection between the stations: delay models, timed release, proxy, playout, tc helper."""

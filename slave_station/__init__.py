@@ -1,0 +1,1 @@
+"""Slave side: terminal sliding mode controller, environment world, station process."""
