@@ -1,0 +1,95 @@
+"""Traces: columnar, written incrementally so that a killed process loses at most one batch.
+
+A trace is an Apache Arrow IPC stream (`.arrows`) of float64 columns. Rows are buffered and written
+as one record batch every `flush_every_s` seconds of wall time (or `batch_rows` rows); a stream cut
+short by a kill is still readable up to its last complete batch (`read_trace` does that).
+pyarrow comes with rerun-sdk; any Arrow reader (pandas, polars, DuckDB, R, C++) opens the file.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+
+class TraceWriter:
+    """Append rows of floats to an Arrow IPC stream file, batch by batch."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        columns: Sequence[str],
+        flush_every_s: float = 0.5,
+        batch_rows: int = 100_000,
+    ) -> None:
+        self.path = Path(path)
+        self.columns = list(columns)
+        self._schema = pa.schema([(c, pa.float64()) for c in self.columns])
+        self._sink = pa.OSFile(str(self.path), "wb")
+        self._writer = pa.ipc.new_stream(self._sink, self._schema)
+        self._rows: list[Sequence[float]] = []
+        self._flush_every_s = flush_every_s
+        self._batch_rows = batch_rows
+        self._last_flush = time.monotonic()
+        self.rows_written = 0
+
+    def append(self, row: Sequence[float]) -> None:
+        """Buffer one row (one value per column, in column order)."""
+        self._rows.append(row)
+        if len(self._rows) >= self._batch_rows or time.monotonic() - self._last_flush >= self._flush_every_s:
+            self.flush()
+
+    def write_columns(self, data: dict[str, np.ndarray]) -> None:
+        """Write whole columns at once as one batch (after flushing buffered rows)."""
+        self.flush()
+        arrays = [pa.array(np.asarray(data[c], dtype=np.float64)) for c in self.columns]
+        self._writer.write_batch(pa.record_batch(arrays, schema=self._schema))
+        self.rows_written += len(arrays[0]) if arrays else 0
+        self._sink.flush()
+
+    def flush(self) -> None:
+        """Write the buffered rows as one record batch and push it to the OS."""
+        self._last_flush = time.monotonic()
+        if not self._rows:
+            return
+        matrix = np.asarray(self._rows, dtype=np.float64)
+        self._rows = []
+        batch = pa.record_batch([pa.array(matrix[:, i]) for i in range(len(self.columns))], schema=self._schema)
+        self._writer.write_batch(batch)
+        self._sink.flush()
+        self.rows_written += matrix.shape[0]
+
+    def close(self) -> None:
+        self.flush()
+        self._writer.close()
+        self._sink.close()
+
+    def __enter__(self) -> TraceWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def read_trace(path: str | Path) -> dict[str, np.ndarray]:
+    """Read a trace back as columns; a stream truncated by a kill yields its complete batches."""
+    batches = []
+    with pa.OSFile(str(path), "rb") as source:
+        try:
+            reader = pa.ipc.open_stream(source)
+        except pa.ArrowInvalid as exc:
+            raise ValueError(f"{path}: not a trace ({exc})") from None
+        schema = reader.schema
+        while True:
+            try:
+                batches.append(reader.read_next_batch())
+            except StopIteration:
+                break
+            except (pa.ArrowInvalid, OSError):
+                break  # truncated tail: keep what was complete
+    table = pa.Table.from_batches(batches, schema=schema)
+    return {name: table.column(name).to_numpy() for name in schema.names}

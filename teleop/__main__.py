@@ -1,0 +1,3 @@
+from teleop.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,38 @@
+"""`teleop`: the application's command line. Each subcommand lives in its own module.
+
+A subcommand module has `register(subparsers)` that adds its parser and sets `run`, a function
+taking the parsed arguments and returning the exit code. A `UsageError` raised anywhere becomes a
+one-line error with exit code 2.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+from hil.cli_errors import OneLineArgumentParser, UsageError
+
+SUBCOMMANDS = ["teleop.simulate_cmd"]
+
+
+def build_parser() -> OneLineArgumentParser:
+    parser = OneLineArgumentParser(prog="teleop", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineArgumentParser)
+    for name in SUBCOMMANDS:
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except UsageError as exc:
+        sys.stderr.write(f"teleop {args.command}: error: {exc}\n")
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
