@@ -1,0 +1,80 @@
+"""Opening Zenoh sessions the way every part of this project needs them.
+
+Multicast scouting is always off unless a user's config file turns it on (the default would send
+traffic out on every interface); peers are reached through explicit endpoints. Through a delay T
+a session takes about 4T to open, so open/accept timeouts are set from the expected delay.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+
+import zenoh
+
+from hil.cli_errors import UsageError
+
+_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
+
+
+def check_endpoint(endpoint: str) -> str:
+    """Validate a Zenoh endpoint such as `tcp/127.0.0.1:7447`; raise UsageError naming it."""
+    proto, sep, rest = endpoint.partition("/")
+    if not sep or proto not in _PROTOCOLS or not rest:
+        raise UsageError(f"cannot parse endpoint {endpoint!r} (expected PROTO/HOST:PORT, e.g. tcp/127.0.0.1:7447)")
+    if proto != "unixsock-stream":
+        address = rest.split("#", 1)[0]
+        host, colon, port = address.rpartition(":")
+        if not colon or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+            raise UsageError(f"cannot parse endpoint {endpoint!r} (expected PROTO/HOST:PORT)")
+    return endpoint
+
+
+def timeouts_for_delay_ms(one_way_delay_ms: float) -> int:
+    """open/accept timeout (ms) that lets a session open through a one-way delay: 4T + 10 s margin."""
+    return int(4 * one_way_delay_ms + 10_000)
+
+
+def make_config(
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    config_file: str | Path | None = None,
+    expected_delay_ms: float = 0.0,
+    mode: str = "peer",
+) -> zenoh.Config:
+    """A Zenoh config: the user's file (if any) or defaults, with multicast scouting off, explicit
+    endpoints, and open/accept timeouts long enough for the expected one-way delay."""
+    if config_file is not None:
+        try:
+            config = zenoh.Config.from_file(str(config_file))
+        except Exception as exc:  # zenoh raises its own ZError for every kind of bad file
+            raise UsageError(f"cannot load Zenoh config {config_file}: {exc}") from None
+    else:
+        config = zenoh.Config()
+        config.insert_json5("mode", json.dumps(mode))
+        config.insert_json5("scouting/multicast/enabled", "false")
+    for e in (*listen, *connect):
+        check_endpoint(e)
+    if listen:
+        config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if connect:
+        config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    timeout = timeouts_for_delay_ms(expected_delay_ms)
+    config.insert_json5("transport/unicast/open_timeout", str(timeout))
+    config.insert_json5("transport/unicast/accept_timeout", str(timeout))
+    return config
+
+
+def open_session(
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    config_file: str | Path | None = None,
+    expected_delay_ms: float = 0.0,
+) -> zenoh.Session:
+    """Open a peer session (close it explicitly: a process can hang at exit otherwise)."""
+    config = make_config(listen, connect, config_file, expected_delay_ms)
+    try:
+        return zenoh.open(config)
+    except Exception as exc:
+        raise UsageError(f"cannot open Zenoh session: {exc}") from None
