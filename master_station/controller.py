@@ -1,0 +1,112 @@
+"""Sliding mode impedance controller of the master, eqs. (11)-(15), with eqs. (24) and (25).
+
+The target is the environment's impedance (eq. 10): M_e a + B_e v + K_e x = f_h. The sliding
+variable (eq. 13)
+    s = v + (B_e/M_e) x + (K_e/M_e) int x dt - (1/M_e) int f_h dt
+is zero exactly when the master obeys the target impedance. The integrals are trapezoidal over the
+control period.
+
+Choice on eq. (15): the extracted text has 1/M_max in front of (B_max - B_min)/2; the Lyapunov bound
+(eq. 31) needs |B_hat - B_m| / M_m <= (B_max - B_min) / (2 M_min), so 1/M_min is used (as in eq. 23).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from hil.plant import Impedance
+from hil.sliding import Bounds, ReachingLaw
+
+
+@dataclass(frozen=True)
+class MasterControllerParams:
+    """mass_bounds (kg) and damping_bounds (N s/m) of the device; target impedance (the environment's);
+    eta1 > 0 (m/s^2) the reaching margin; reaching: boundary layer and fast reaching law."""
+
+    mass_bounds: Bounds = field(default_factory=lambda: Bounds(0.1, 0.9))
+    damping_bounds: Bounds = field(default_factory=lambda: Bounds(0.1, 1.1))
+    target: Impedance = field(default_factory=lambda: Impedance(1.0, 10.0, 50.0))
+    eta1: float = 2.0
+    reaching: ReachingLaw = field(default_factory=lambda: ReachingLaw(epsilon=1.0))
+
+    def __post_init__(self) -> None:
+        self.mass_bounds.check("master.mass_bounds", positive=True)
+        self.damping_bounds.check("master.damping_bounds")
+        if not self.eta1 > 0:
+            raise ValueError(f"master.eta1: must be > 0, got {self.eta1}")
+        self.reaching.check("master.reaching")
+
+
+@dataclass(frozen=True)
+class MasterCommand:
+    """u_m (N) = u0 + u1; s the sliding variable (m/s); k_c the gain K_cm (m/s^2)."""
+
+    u_n: float
+    u0_n: float
+    u1_n: float
+    s: float
+    k_c: float
+
+
+class MasterController:
+    """Master law, stepped once per control period dt_s (s) with the sampled x (m), v (m/s), f_h (N)."""
+
+    def __init__(self, params: MasterControllerParams, dt_s: float) -> None:
+        if not dt_s > 0:
+            raise ValueError(f"dt_s must be > 0, got {dt_s}")
+        self.params = params
+        self.dt_s = dt_s
+        p = params
+        self.m_hat = p.mass_bounds.geometric_mean
+        self.b_hat = p.damping_bounds.mean
+        self._r = p.mass_bounds.ratio_sqrt
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the integrals of eq. (13) (start of a run)."""
+        self._int_x = 0.0
+        self._int_f = 0.0
+        self._prev: tuple[float, float] | None = None
+
+    def sliding_variable(self, x: float, v: float, f_h: float) -> float:
+        """Eq. (13) at this sample, advancing the integrals (call once per period)."""
+        if self._prev is not None:
+            px, pf = self._prev
+            h = 0.5 * self.dt_s
+            self._int_x += h * (x + px)
+            self._int_f += h * (f_h + pf)
+        self._prev = (x, f_h)
+        t = self.params.target
+        return v + (t.damping_nspm * x + t.stiffness_npm * self._int_x - self._int_f) / t.mass_kg
+
+    def gain(self, x: float, v: float, f_h: float) -> float:
+        """K_cm of eq. (15) (with 1/M_min, see the module docstring)."""
+        p = self.params
+        t = p.target
+        r = self._r
+        return r * (
+            p.eta1
+            + (r + 1.0) * abs(f_h) / t.mass_kg
+            + (p.damping_bounds.half_width / p.mass_bounds.min + abs(t.damping_nspm / t.mass_kg) * (r + 1.0))
+            * abs(v)
+            + abs(t.stiffness_npm / t.mass_kg) * (r + 1.0) * abs(x)
+        )
+
+    def equivalent(self, x: float, v: float, f_h: float) -> float:
+        """u_0m of eq. (14)."""
+        t = self.params.target
+        m = self.m_hat
+        return (m / t.mass_kg - 1.0) * f_h + (self.b_hat - m * t.damping_nspm / t.mass_kg) * v - (
+            m * t.stiffness_npm / t.mass_kg
+        ) * x
+
+    def step(self, x: float, v: float, f_h: float) -> MasterCommand:
+        s = self.sliding_variable(x, v, f_h)
+        k = self.gain(x, v, f_h)
+        u0 = self.equivalent(x, v, f_h)
+        u1 = -self.m_hat * k * self.params.reaching.term(s)
+        u = u0 + u1
+        if not math.isfinite(u):
+            raise FloatingPointError(f"master control is not finite (x={x}, v={v}, f_h={f_h})")
+        return MasterCommand(u, u0, u1, s, k)

@@ -1,0 +1,87 @@
+"""A complete experiment: plants, operator, controllers, drives, delay and timing.
+
+Everything a run depends on is here, so a scenario (with its seed) fully determines the result of
+the offline engine. The true plant parameters (`master_device`, `slave_robot`, ...) are separate from
+the controllers' bounds, so uncertainty is simulated by moving them inside (or outside) the bounds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from hil.plant import Impedance
+from hil.scaling import DriveScaling
+from master_station.controller import MasterControllerParams
+from master_station.operator import (
+    ChirpProfile,
+    CsvProfile,
+    ForceProfile,
+    PulseProfile,
+    SineProfile,
+    StepProfile,
+)
+from slave_station.controller import SlaveControllerParams
+
+PROFILES: dict[str, Any] = {
+    "pulse": PulseProfile,
+    "step": StepProfile,
+    "sine": SineProfile,
+    "chirp": ChirpProfile,
+    "csv": CsvProfile,
+}
+
+
+def make_profile(spec: dict[str, Any]) -> ForceProfile:
+    """An operator force profile from {"kind": "pulse"|"step"|"sine"|"chirp"|"csv", ...its fields}."""
+    spec = dict(spec)
+    kind = spec.pop("kind", "pulse")
+    if kind not in PROFILES:
+        raise ValueError(f"operator.kind: unknown profile {kind!r} (known: {', '.join(PROFILES)})")
+    try:
+        return PROFILES[kind](**spec)
+    except TypeError as exc:
+        raise ValueError(f"operator: bad field for {kind} profile ({exc})") from None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One run. Times in s, delay in ms (one way, each direction), rate in Hz."""
+
+    delay_ms: float = 200.0
+    duration_s: float = 20.0
+    warmup_s: float = 1.0
+    rate_hz: float = 1000.0
+    paper: bool = False
+    paper_step_s: float = 1e-4
+    seed: int = 0
+    operator: dict[str, Any] = field(default_factory=lambda: {"kind": "pulse"})
+    master_device: Impedance = field(default_factory=lambda: Impedance(0.1, 0.6))
+    hand: Impedance = field(default_factory=lambda: Impedance(1.0, 1.0, 3.0))
+    slave_robot: Impedance = field(default_factory=lambda: Impedance(5.0, 1.5))
+    environment: Impedance = field(default_factory=lambda: Impedance(1.0, 10.0, 50.0))
+    master: MasterControllerParams = field(default_factory=MasterControllerParams)
+    slave: SlaveControllerParams = field(default_factory=SlaveControllerParams)
+    master_drive: DriveScaling = field(default_factory=lambda: DriveScaling(rated_force_n=10.0))
+    slave_drive: DriveScaling = field(default_factory=lambda: DriveScaling(rated_force_n=50.0))
+    force_noise_std_n: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.delay_ms >= 0:
+            raise ValueError(f"delay_ms: must be >= 0, got {self.delay_ms}")
+        for name in ("duration_s", "rate_hz", "paper_step_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
+        if not self.warmup_s >= 0:
+            raise ValueError(f"warmup_s: must be >= 0, got {self.warmup_s}")
+        if not self.force_noise_std_n >= 0:
+            raise ValueError(f"force_noise_std_n: must be >= 0, got {self.force_noise_std_n}")
+        make_profile(self.operator)
+
+    @property
+    def control_period_s(self) -> float:
+        return self.paper_step_s if self.paper else 1.0 / self.rate_hz
+
+    def replace(self, **changes: Any) -> Scenario:
+        return dataclasses.replace(self, **changes)

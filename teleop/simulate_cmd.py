@@ -1,0 +1,90 @@
+"""`teleop simulate`: run the offline engine once and write a run directory.
+
+Precedence: built-in defaults < `--config FILE` (TOML, every field of `teleop.scenario.Scenario`) <
+the command-line flags given. `--paper` selects the paper's setup: idealised timing (fine step,
+exact sensors, no actuation delay) and the fast terminal reaching laws of eqs. (25) and (26).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from hil.cli_errors import UsageError, non_negative_float, positive_float
+from hil.config import ConfigError, load_toml, to_mapping, with_overrides
+from hil.record import TraceWriter
+from teleop.engine import TRACE_COLUMNS, SimulationResult, simulate
+from teleop.plots import run_figures
+from teleop.rundir import new_run_dir, summary_table, write_json
+from teleop.scenario import Scenario
+
+PAPER_PRESET = {"paper": True, "master.reaching.fast": True, "slave.reaching.fast": True}
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("simulate", help="run the offline engine (master + delay + slave in virtual time)")
+    add_scenario_arguments(p)
+    p.add_argument("--out", metavar="DIR", help="run directory (default: a new one under runs/)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.set_defaults(run=run)
+
+
+def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
+    """The flags that define a scenario (shared by the commands that run one)."""
+    p.add_argument("--config", metavar="FILE", help="TOML file with scenario parameters")
+    p.add_argument("--delay-ms", type=non_negative_float, help="one-way delay T in ms, each direction (200)")
+    p.add_argument("--duration", type=positive_float, metavar="S", help="run length in s (20)")
+    p.add_argument("--rate", type=positive_float, metavar="HZ", help="control rate in Hz (1000)")
+    p.add_argument("--warmup", type=non_negative_float, metavar="S", help="excluded after T from metrics (1.0)")
+    p.add_argument("--seed", type=int, help="seed of every random draw (0)")
+    p.add_argument("--paper", action="store_true", help="the paper's idealised timing and fast reaching laws")
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """Defaults, then the config file, then the flags; raises UsageError for a bad config."""
+    try:
+        sc = load_toml(Scenario, args.config) if args.config else Scenario()
+        overrides: dict[str, Any] = dict(PAPER_PRESET) if args.paper else {}
+        for flag, key in (
+            ("delay_ms", "delay_ms"),
+            ("duration", "duration_s"),
+            ("rate", "rate_hz"),
+            ("warmup", "warmup_s"),
+            ("seed", "seed"),
+        ):
+            value = getattr(args, flag)
+            if value is not None:
+                overrides[key] = value
+        return with_overrides(sc, overrides) if overrides else sc
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def write_run(result: SimulationResult, out_dir: Path, plots: bool = True) -> None:
+    """Trace (Arrow stream), metrics.json, scenario.json and the figures."""
+    with TraceWriter(out_dir / "trace.arrows", TRACE_COLUMNS) as w:
+        w.write_columns(result.trace)
+    write_json(out_dir / "metrics.json", result.metrics)
+    (out_dir / "scenario.json").write_text(json.dumps(to_mapping(result.scenario), indent=2) + "\n")
+    if plots:
+        sc = result.scenario
+        title = f"T = {sc.delay_ms:g} ms, {'paper timing' if sc.paper else f'{1 / sc.control_period_s:g} Hz'}"
+        run_figures(result.trace, out_dir, title)
+
+
+def run(args: argparse.Namespace) -> int:
+    sc = scenario_from_args(args)
+    try:
+        out_dir = new_run_dir(args.out, "sim")
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    t0 = time.perf_counter()
+    result = simulate(sc)
+    wall = time.perf_counter() - t0
+    write_run(result, out_dir, plots=not args.no_plots)
+    print(f"teleop simulate: {sc.duration_s:g} s simulated in {wall:.2f} s -> {out_dir}")
+    print(summary_table(result.metrics))
+    return 0
