@@ -1,0 +1,249 @@
+"""A station's Zenoh link to its peer: publish own state, receive and validate the peer's.
+
+Keys (see docs/wire.md): the station publishes `<prefix>/<role>/state` and `<prefix>/<role>/status`
+and declares the liveliness token `<prefix>/<role>/alive`; it subscribes to the same keys of
+its peer. State publishers are express, priority REAL_TIME, congestion control DROP.
+
+Every received payload goes through `Inbox.deliver`: strict wire decoding, then the sequence
+rule per sender incarnation (boot_id): within one boot_id, seq must increase (else `old_seq` /
+`repeated_seq`); a new boot_id is a restarted sender and is accepted, the previous one retired;
+payloads from a retired boot_id are `stale_boot`. Accepted messages replace the inbox's `newest`
+(a single reference assignment: the control thread reads it without a lock and never blocks).
+
+A receive-side hook (e.g. a netem playout buffer) can sit between Zenoh's callback and the
+inbox: `intercept(deliver) -> push`, where Zenoh calls `push(payload, received_ns)` and the hook
+later calls `deliver(payload)`. The link does not own the hook: close it after the link.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import zenoh
+
+from hil import wire
+
+DeliverFn = Callable[[bytes], None]
+PushFn = Callable[[bytes, int], None]
+Intercept = Callable[[DeliverFn], PushFn]
+
+LINK_REASONS = ("old_seq", "repeated_seq", "stale_boot")
+DROP_REASONS: tuple[str, ...] = tuple(r.value for r in wire.Reason) + LINK_REASONS
+_RETIRED_BOOTS = 8
+
+
+def new_boot_id() -> int:
+    """A random non-zero u32 naming one sender incarnation."""
+    while True:
+        boot = int.from_bytes(os.urandom(4), "little")
+        if boot:
+            return boot
+
+
+def peer_of(role: str) -> str:
+    """The other role: master <-> slave."""
+    return {"master": "slave", "slave": "master"}[role]
+
+
+@dataclass(frozen=True, slots=True)
+class Received:
+    """A validated message and when it was delivered to the inbox."""
+
+    msg: wire.Message
+    recv_time_ns: int  # time.time_ns() at delivery (sender's send_time_ns is on the same clock)
+    recv_mono_ns: int  # time.monotonic_ns() at delivery (for ages and watchdogs)
+
+
+class Inbox:
+    """Validates payloads of one message type from one peer and keeps the newest valid one."""
+
+    def __init__(self, expected_type: int) -> None:
+        self.expected_type = expected_type
+        self.newest: Received | None = None
+        self.accepted = 0
+        self.peer_restarts = 0  # new boot_id seen after a first one
+        self.dropped: dict[str, int] = dict.fromkeys(DROP_REASONS, 0)
+        self._boot: int | None = None
+        self._last_seq = 0
+        self._retired: deque[int] = deque(maxlen=_RETIRED_BOOTS)
+        self._lock = threading.Lock()
+
+    @property
+    def dropped_total(self) -> int:
+        return sum(self.dropped.values())
+
+    def deliver(self, payload: bytes) -> None:
+        """Validate `payload`; count it as dropped (by reason) or make it the newest message."""
+        try:
+            msg = wire.decode(payload, self.expected_type)
+        except wire.WireError as exc:
+            with self._lock:
+                self.dropped[exc.reason.value] += 1
+            return
+        with self._lock:
+            reason = self._check_seq(msg.boot_id, msg.seq)
+            if reason is not None:
+                self.dropped[reason] += 1
+                return
+            self.accepted += 1
+            self.newest = Received(msg, time.time_ns(), time.monotonic_ns())
+
+    def _check_seq(self, boot: int, seq: int) -> str | None:
+        if boot == self._boot:
+            if seq < self._last_seq:
+                return "old_seq"
+            if seq == self._last_seq:
+                return "repeated_seq"
+        elif boot in self._retired:
+            return "stale_boot"
+        else:
+            if self._boot is not None:
+                self._retired.append(self._boot)
+                self.peer_restarts += 1
+            self._boot = boot
+        self._last_seq = seq
+        return None
+
+    def counters(self) -> dict[str, int]:
+        """accepted, peer_restarts, dropped_total and one `dropped_<reason>` per reason."""
+        out = {"accepted": self.accepted, "peer_restarts": self.peer_restarts, "dropped_total": self.dropped_total}
+        out.update({f"dropped_{r}": n for r, n in self.dropped.items()})
+        return out
+
+
+class PeerLink:
+    """One station's link: its publishers and token, and inboxes for its peer's state and status.
+
+    The session belongs to the caller: call `close()` on the link, then `session.close()`.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        role: str,
+        *,
+        prefix: str = wire.DEFAULT_PREFIX,
+        intercept: Intercept | None = None,
+        boot_id: int | None = None,
+    ) -> None:
+        self.role = role
+        self.peer = peer_of(role)
+        self.prefix = prefix
+        self.boot_id = new_boot_id() if boot_id is None else boot_id
+        own_type, peer_type = (
+            (wire.MSG_MASTER_STATE, wire.MSG_SLAVE_STATE) if role == "master"
+            else (wire.MSG_SLAVE_STATE, wire.MSG_MASTER_STATE)
+        )  # fmt: skip
+        self._own_type = own_type
+        self.state_inbox = Inbox(peer_type)
+        self.status_inbox = Inbox(wire.MSG_STATUS)
+        self.peer_alive = False
+        self.peer_appeared = 0  # liveliness token of the peer appeared (events)
+        self.peer_lost = 0  # ... and disappeared
+        self.matched = False  # some subscriber matches our state publisher (peer or a relay)
+        self._state_seq = 0
+        self._status_seq = 0
+        qos = {
+            "express": True,
+            "priority": zenoh.Priority.REAL_TIME,
+            "congestion_control": zenoh.CongestionControl.DROP,
+        }
+        self._closers: list[Callable[[], None]] = []
+        self._state_pub = session.declare_publisher(wire.state_key(prefix, role), **qos)
+        self._closers.append(self._state_pub.undeclare)
+        self._status_pub = session.declare_publisher(wire.status_key(prefix, role), **qos)
+        self._closers.append(self._status_pub.undeclare)
+        self._matching = self._state_pub.declare_matching_listener(self._on_matching)
+        self._closers.append(self._matching.undeclare)
+        self.matched = self._state_pub.matching_status.matching
+        for key, inbox in (
+            (wire.state_key(prefix, self.peer), self.state_inbox),
+            (wire.status_key(prefix, self.peer), self.status_inbox),
+        ):
+            push = _direct(inbox.deliver) if intercept is None else intercept(inbox.deliver)
+            sub = session.declare_subscriber(key, _on_sample(push))
+            self._closers.append(sub.undeclare)
+        liveliness = session.liveliness()
+        self._token = liveliness.declare_token(wire.alive_key(prefix, role))
+        self._closers.append(self._token.undeclare)
+        alive_sub = liveliness.declare_subscriber(wire.alive_key(prefix, self.peer), self._on_alive, history=True)
+        self._closers.append(alive_sub.undeclare)
+        self._closed = False
+
+    @property
+    def peer_seen(self) -> bool:
+        """The peer's liveliness token is present (the start-up condition for enabling a drive)."""
+        return self.peer_alive
+
+    def take(self) -> Received | None:
+        """Newest valid peer state with its delivery times, or None; never blocks."""
+        return self.state_inbox.newest
+
+    def publish(self, state: wire.MasterState | wire.SlaveState) -> int:
+        """Publish own state stamped with boot_id, the next seq and time.time_ns(); return the seq."""
+        if self._own_type != state.MSG_TYPE:
+            raise TypeError(f"a {self.role} link cannot publish {type(state).__name__}")
+        self._state_seq += 1
+        self._state_pub.put(wire.encode(state, boot_id=self.boot_id, seq=self._state_seq, send_time_ns=time.time_ns()))
+        return self._state_seq
+
+    def publish_status(self, status: wire.Status) -> int:
+        """Publish own status (stamped like `publish`); return its seq."""
+        self._status_seq += 1
+        self._status_pub.put(
+            wire.encode(status, boot_id=self.boot_id, seq=self._status_seq, send_time_ns=time.time_ns())
+        )
+        return self._status_seq
+
+    def counters(self) -> dict[str, int]:
+        """Receive counters of the peer state (flat) plus liveliness events."""
+        out = self.state_inbox.counters()
+        out.update(peer_appeared=self.peer_appeared, peer_lost=self.peer_lost)
+        return out
+
+    def close(self) -> None:
+        """Undeclare the token, subscribers and publishers (idempotent; the session stays open)."""
+        if self._closed:
+            return
+        self._closed = True
+        for undeclare in reversed(self._closers):
+            with contextlib.suppress(zenoh.ZError):  # session closed first: its entities are gone
+                undeclare()
+
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        self.matched = status.matching
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            if not self.peer_alive:
+                self.peer_alive = True
+                self.peer_appeared += 1
+        elif self.peer_alive:
+            self.peer_alive = False
+            self.peer_lost += 1
+
+    def __enter__(self) -> PeerLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _direct(deliver: DeliverFn) -> PushFn:
+    def push(payload: bytes, received_ns: int) -> None:
+        deliver(payload)
+
+    return push
+
+
+def _on_sample(push: PushFn) -> Callable[[zenoh.Sample], None]:
+    def on_sample(sample: zenoh.Sample) -> None:
+        push(sample.payload.to_bytes(), time.time_ns())
+
+    return on_sample
