@@ -1,0 +1,96 @@
+"""The offline engine reproduces the paper (idealised timing) and stays within targets when sampled."""
+
+import random
+
+import numpy as np
+import pytest
+
+from hil.config import with_overrides
+from teleop.engine import simulate
+from teleop.scenario import Scenario
+from teleop.simulate_cmd import PAPER_PRESET
+
+
+@pytest.mark.parametrize("delay_ms", [200.0, 1000.0])
+def test_paper_timing_reproduces_the_paper(delay_ms):
+    m = simulate(with_overrides(Scenario(delay_ms=delay_ms), PAPER_PRESET)).metrics
+    assert m["stable"] and m["timing"] == "paper"
+    assert m["position_error_rms_m"] <= 1e-4
+    assert m["force_error_rms_n"] <= 0.02
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return {d: simulate(Scenario(delay_ms=d)) for d in (200.0, 1000.0)}
+
+
+@pytest.mark.parametrize("delay_ms", [200.0, 1000.0])
+def test_default_sampled_timing_meets_targets(nominal, delay_ms):
+    m = nominal[delay_ms].metrics
+    assert m["stable"] and m["timing"] == "sampled" and m["control_rate_hz"] == 1000.0
+    assert m["position_error_rms_m"] <= 1e-3
+    assert m["force_error_rms_n"] <= 0.15
+    # smooth control: the switching term does not flip from sample to sample
+    assert m["master_chattering_rms_n"] < 0.1 and m["slave_chattering_rms_n"] < 0.5
+
+
+def test_slave_sees_the_master_exactly_T_late(nominal):
+    tr = nominal[200.0].trace
+    d = 200
+    np.testing.assert_array_equal(tr["x_m_delayed"][d:], tr["x_m"][:-d])
+    assert np.all(tr["x_m_delayed"][:d] == 0.0)
+    np.testing.assert_allclose(tr["e_p"], tr["x_m_delayed"] - tr["x_s"])
+
+
+def test_deterministic(nominal):
+    again = simulate(Scenario(delay_ms=200.0))
+    for k in ("x_s", "u_m", "f_e"):
+        np.testing.assert_array_equal(again.trace[k], nominal[200.0].trace[k])
+
+
+def test_uncertain_true_parameters_inside_the_papers_ranges(nominal):
+    """20 seeded draws of M_m, B_m, B_s inside the paper's ranges: stable, errors within 3x nominal."""
+    ref = nominal[200.0].metrics
+    rng = random.Random(2024)
+    for _ in range(20):
+        sc = with_overrides(
+            Scenario(delay_ms=200.0, duration_s=12.0),
+            {
+                "master_device.mass_kg": rng.uniform(0.1, 0.9),
+                "master_device.damping_nspm": rng.uniform(0.1, 1.1),
+                "slave_robot.damping_nspm": rng.uniform(1.0, 3.0),
+            },
+        )
+        m = simulate(sc).metrics
+        assert m["stable"], (sc.master_device, sc.slave_robot)
+        assert m["position_error_rms_m"] <= 3 * ref["position_error_rms_m"]
+        assert m["force_error_rms_n"] <= 3 * ref["force_error_rms_n"]
+
+
+def test_sampled_fast_reaching_with_thin_boundary_layers_chatters(nominal):
+    """The regression the defaults guard against: eqs. (25)/(26) with the paper's gains and thin boundary
+    layers, sampled at 1 kHz with one period of actuation delay, chatter (bounded only by the drives'
+    torque limits) and lose transparency."""
+    ref = nominal[200.0].metrics
+    m = simulate(
+        with_overrides(
+            Scenario(duration_s=6.0),
+            {
+                "master.reaching.fast": True,
+                "slave.reaching.fast": True,
+                "master.reaching.epsilon": 0.05,
+                "slave.reaching.epsilon": 0.05,
+            },
+        )
+    ).metrics
+    assert m["master_chattering_rms_n"] > 100 * ref["master_chattering_rms_n"]
+    assert m["force_error_rms_n"] > 10 * ref["force_error_rms_n"]
+
+
+def test_divergence_is_reported_not_raised():
+    """Unsaturated idealised timing at a 10 ms step with the fast reaching law diverges: stable is false."""
+    sc = with_overrides(Scenario(duration_s=6.0, paper_step_s=1e-2), PAPER_PRESET)
+    result = simulate(sc)
+    assert result.metrics["stable"] is False
+    assert "diverged" in result.metrics["unstable_reason"]
+    assert result.trace["t"].size < 600

@@ -1,0 +1,75 @@
+"""`teleop simulate` on the command line: outputs, and one-line errors with exit code 2."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from hil.record import read_trace
+
+
+def teleop(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "teleop", *args], capture_output=True, text=True, timeout=120, cwd=cwd
+    )
+
+
+def test_writes_trace_metrics_and_figures(tmp_path):
+    out = tmp_path / "run"
+    r = teleop("simulate", "--delay-ms", "100", "--duration", "3", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "position error rms" in r.stdout
+    metrics = json.loads((out / "metrics.json").read_text())
+    for key in (
+        "delay_ms", "duration_s", "control_rate_hz", "warmup_s", "position_error_rms_m", "position_error_max_m",
+        "force_error_rms_n", "force_error_max_n", "stable", "master_control_effort_rms_n",
+        "slave_control_effort_rms_n", "master_chattering_rms_n", "slave_chattering_rms_n",
+    ):  # fmt: skip
+        assert key in metrics
+    assert metrics["delay_ms"] == 100.0 and metrics["stable"] is True
+    trace = read_trace(out / "trace.arrows")
+    assert trace["t"].size == 3000
+    assert {"t", "x_m", "dx_m", "f_h", "x_s", "dx_s", "f_e", "u_m", "u_s", "s_m", "s_s", "e_p", "e_f"} <= set(trace)
+    for png in ("positions_forces.png", "errors.png", "control.png"):
+        assert (out / png).stat().st_size > 1000
+
+
+def test_config_file_and_flags(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("delay_ms = 50\nrate_hz = 500\n[slave.reaching]\nepsilon = 0.3\n")
+    out = tmp_path / "run"
+    r = teleop("simulate", "--config", str(cfg), "--duration", "2", "--out", str(out), "--no-plots")
+    assert r.returncode == 0, r.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["delay_ms"] == 50 and m["control_rate_hz"] == 500
+    assert json.loads((out / "scenario.json").read_text())["slave"]["reaching"]["epsilon"] == 0.3
+
+
+@pytest.mark.parametrize(
+    ("args", "config", "match"),
+    [
+        (["--delay-ms", "abc"], None, "--delay-ms: not a number"),
+        (["--delay-ms", "-5"], None, "--delay-ms: must be >= 0"),
+        (["--duration", "0"], None, "--duration: must be > 0"),
+        (["--rate", "nan"], None, "--rate: must be finite"),
+        (["--seed", "x"], None, "--seed"),
+        (["--bogus"], None, "unrecognized arguments"),
+        (["--config", "/nonexistent/c.toml"], None, "cannot read config"),
+        ([], "delay_ms = [", "not valid TOML"),
+        ([], "wobble = 1", "wobble: unknown key"),
+        ([], "[slave]\ngamma = 3.0", "slave.gamma"),
+        ([], "[master.mass_bounds]\nmin = 2.0\nmax = 1.0", "master.mass_bounds"),
+        ([], "operator = { kind = 'csv', path = '/nonexistent.csv' }", "cannot read force profile"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(tmp_path, args, config, match):
+    if config is not None:
+        cfg = tmp_path / "bad.toml"
+        cfg.write_text(config)
+        args = [*args, "--config", str(cfg)]
+    r = teleop("simulate", *args, "--out", str(tmp_path / "run"))
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert match in lines[0] and "Traceback" not in r.stderr
