@@ -120,6 +120,9 @@ class Inbox:
 class PeerLink:
     """One station's link: its publishers and token, and inboxes for its peer's state and status.
 
+    Own keys are under `prefix`, the peer's under `peer_prefix` (default: the same; a relay that
+    republishes under another prefix can be put in between).
+
     The session belongs to the caller: call `close()` on the link, then `session.close()`.
     """
 
@@ -129,12 +132,14 @@ class PeerLink:
         role: str,
         *,
         prefix: str = wire.DEFAULT_PREFIX,
+        peer_prefix: str | None = None,
         intercept: Intercept | None = None,
         boot_id: int | None = None,
     ) -> None:
         self.role = role
         self.peer = peer_of(role)
         self.prefix = prefix
+        self.peer_prefix = prefix if peer_prefix is None else peer_prefix
         self.boot_id = new_boot_id() if boot_id is None else boot_id
         own_type, peer_type = (
             (wire.MSG_MASTER_STATE, wire.MSG_SLAVE_STATE) if role == "master"
@@ -163,8 +168,8 @@ class PeerLink:
         self._closers.append(self._matching.undeclare)
         self.matched = self._state_pub.matching_status.matching
         for key, inbox in (
-            (wire.state_key(prefix, self.peer), self.state_inbox),
-            (wire.status_key(prefix, self.peer), self.status_inbox),
+            (wire.state_key(self.peer_prefix, self.peer), self.state_inbox),
+            (wire.status_key(self.peer_prefix, self.peer), self.status_inbox),
         ):
             push = _direct(inbox.deliver) if intercept is None else intercept(inbox.deliver)
             sub = session.declare_subscriber(key, _on_sample(push))
@@ -172,7 +177,9 @@ class PeerLink:
         liveliness = session.liveliness()
         self._token = liveliness.declare_token(wire.alive_key(prefix, role))
         self._closers.append(self._token.undeclare)
-        alive_sub = liveliness.declare_subscriber(wire.alive_key(prefix, self.peer), self._on_alive, history=True)
+        alive_sub = liveliness.declare_subscriber(
+            wire.alive_key(self.peer_prefix, self.peer), self._on_alive, history=True
+        )
         self._closers.append(alive_sub.undeclare)
         self._closed = False
 

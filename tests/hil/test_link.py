@@ -208,3 +208,21 @@ def test_inbox_rules_without_zenoh() -> None:
     assert inbox.dropped["old_seq"] == 1
     inbox.deliver(struct.pack("<2s", b"TW"))
     assert inbox.counters()["dropped_size"] == 1
+
+
+def test_peer_prefix_reads_a_relayed_namespace() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    a = open_session(listen=[endpoint])
+    b = open_session(connect=[endpoint])
+    try:
+        with PeerLink(a, "slave", prefix="teleop/s", peer_prefix="teleop/relayed") as slave:
+            relay = b.declare_publisher(wire.state_key("teleop/relayed", "master"))
+            token = b.liveliness().declare_token(wire.alive_key("teleop/relayed", "master"))
+            assert wait_for(lambda: slave.peer_alive and relay.matching_status.matching)
+            relay.put(wire.encode(master_state(3), boot_id=5, seq=1, send_time_ns=time.time_ns()))
+            assert wait_for(lambda: slave.take() is not None)
+            token.undeclare()
+            relay.undeclare()
+    finally:
+        b.close()
+        a.close()
