@@ -1,0 +1,341 @@
+"""The delay proxy: TCP and UDP forwarding between two Zenoh endpoints, each direction held for its delay.
+
+Direction `up` is from the client that connects to the proxy's listen endpoint towards the upstream
+endpoint; `down` is the way back. TCP keeps order (release = max(draw, previous release)) and an
+outage holds the stream until the link is back; UDP applies loss, duplication and may reorder.
+
+Memory is bounded per direction: at most max_rate x (delay + 4 jitter + 50 ms) + 64 KiB bytes are
+held. At the bound, TCP stops reading (backpressure, as a real link would) and UDP drops; both count.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import selectors
+import socket
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from hil.cli_errors import UsageError
+from hil.zenoh_session import check_endpoint
+from netem.model import Link, NetemModel
+from netem.release import DEFAULT_SPIN_NS, ReleaseThread, set_realtime
+from netem.stats import Window
+
+_CHUNK = 65536
+_POLL_S = 0.2
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """A resolved tcp/ or udp/ endpoint."""
+
+    proto: str
+    host: str
+    port: int
+    family: int
+
+    def __str__(self) -> str:
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"{self.proto}/{host}:{self.port}"
+
+
+def parse_endpoint(text: str) -> Endpoint:
+    """Parse and resolve `tcp/HOST:PORT` or `udp/HOST:PORT`; UsageError if it cannot be used."""
+    check_endpoint(text)
+    proto, _, rest = text.partition("/")
+    if proto not in ("tcp", "udp"):
+        raise UsageError(f"endpoint {text!r}: the proxy forwards tcp/ and udp/ only")
+    host, _, port = rest.split("#", 1)[0].rpartition(":")
+    host = host.strip("[]")
+    kind = socket.SOCK_STREAM if proto == "tcp" else socket.SOCK_DGRAM
+    try:
+        family, *_, addr = socket.getaddrinfo(host, int(port), type=kind)[0]
+    except (socket.gaierror, UnicodeError) as exc:
+        raise UsageError(f"endpoint {text!r}: cannot resolve {host!r}: {exc}") from None
+    return Endpoint(proto, addr[0], int(port), family)
+
+
+class Direction:
+    """One direction of the proxy: its link model, release thread, byte bound and statistics."""
+
+    def __init__(self, name: str, link: Link, max_rate_bytes_s: float, spin_ns: int, rt_priority: int,
+                 log: Any) -> None:
+        self.name = name
+        self.link = link
+        self.release = ReleaseThread(f"netem-{name}", spin_ns, rt_priority)
+        self.hold = Window()  # actual hold (release - receive), ns
+        self.max_rate_bytes_s = max_rate_bytes_s
+        self.queued_bytes = 0
+        self.bytes = 0
+        self.bound_hits = 0
+        self.dropped_at_bound = 0
+        self.send_errors = 0
+        self._space = threading.Condition()
+        self._log = log
+        self._said_full = False
+
+    def bound_bytes(self) -> int:
+        p = self.link.params
+        return int(self.max_rate_bytes_s * (p.delay_ms + 4 * p.jitter_ms + 50.0) / 1e3) + _CHUNK
+
+    def reserve(self, n: int, block: bool) -> bool:
+        """Account n bytes held; at the bound wait for space (block) or refuse. Counts bound hits."""
+        with self._space:
+            if self.queued_bytes and self.queued_bytes + n > self.bound_bytes():
+                self.bound_hits += 1
+                if not self._said_full:
+                    self._said_full = True
+                    print(f"netem: {self.name}: buffer bound {self.bound_bytes()} B reached "
+                          f"({'holding the sender back' if block else 'dropping'}); counted in stats",
+                          file=self._log, flush=True)
+                if not block:
+                    self.dropped_at_bound += 1
+                    return False
+                while self.queued_bytes and self.queued_bytes + n > self.bound_bytes():
+                    self._space.wait(_POLL_S)
+            self.queued_bytes += n
+            return True
+
+    def released(self, n: int, received_ns: int) -> None:
+        self.hold.add(time.monotonic_ns() - received_ns)
+        self.bytes += n
+        with self._space:
+            self.queued_bytes -= n
+            self._space.notify_all()
+
+    def stats(self) -> dict[str, Any]:
+        return {
+            "params": self.link.params.as_dict(),
+            "counts": dict(self.link.counts),
+            "applied_delay": self.hold.summary_ms(),
+            "release_lateness": self.release.lateness.summary_ms(),
+            "bytes": self.bytes,
+            "bound_bytes": self.bound_bytes(),
+            "bound_hits": self.bound_hits,
+            "dropped_at_bound": self.dropped_at_bound,
+            "send_errors": self.send_errors,
+        }
+
+
+class _TcpConnection:
+    """One accepted client and its upstream connection: two pumps, each through its direction."""
+
+    def __init__(self, client: socket.socket, upstream: socket.socket, up: Direction, down: Direction) -> None:
+        self.socks = (client, upstream)
+        self._shut = 0
+        self._lock = threading.Lock()
+        for s in self.socks:
+            s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        for src, dst, d in ((client, upstream, up), (upstream, client, down)):
+            threading.Thread(target=self._pump, args=(src, dst, d), name=f"netem-tcp-{d.name}", daemon=True).start()
+
+    def _pump(self, src: socket.socket, dst: socket.socket, d: Direction) -> None:
+        set_realtime(d.release.rt_priority - 1)
+        last_ns = 0
+        while True:
+            try:
+                data = src.recv(_CHUNK)
+            except OSError:
+                data = b""
+            now = time.monotonic_ns()
+            release_ns = max(d.link.plan(now, reliable=True)[0], last_ns)
+            last_ns = release_ns
+            if not data:
+                d.release.schedule(release_ns, lambda: self._shutdown(dst))
+                return
+            d.reserve(len(data), block=True)
+            d.release.schedule(release_ns, lambda data=data, now=now: self._send(d, dst, data, now))
+
+    @staticmethod
+    def _send(d: Direction, dst: socket.socket, data: bytes, received_ns: int) -> None:
+        try:
+            dst.sendall(data)
+        except OSError:
+            d.send_errors += 1
+        d.released(len(data), received_ns)
+
+    def _shutdown(self, dst: socket.socket) -> None:
+        with contextlib.suppress(OSError):
+            dst.shutdown(socket.SHUT_WR)
+        with self._lock:
+            self._shut += 1
+            done = self._shut == 2
+        if done:
+            self.close()
+
+    def close(self) -> None:
+        for s in self.socks:
+            with contextlib.suppress(OSError):
+                s.shutdown(socket.SHUT_RDWR)
+            s.close()
+
+
+class _TcpForwarder:
+    """Accepts clients on `listen` and connects each one to `upstream`."""
+
+    def __init__(self, listen: Endpoint, upstream: Endpoint, up: Direction, down: Direction, log: Any) -> None:
+        self.listen, self.upstream, self.up, self.down, self._log = listen, upstream, up, down, log
+        self._sock = socket.socket(listen.family, socket.SOCK_STREAM)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            self._sock.bind((listen.host, listen.port))
+        except OSError as exc:
+            self._sock.close()
+            raise UsageError(f"cannot listen on {listen}: {exc.strerror}") from None
+        self._sock.listen(16)
+        self._sock.settimeout(_POLL_S)
+        self._conns: list[_TcpConnection] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._accept, name="netem-tcp-accept", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _accept(self) -> None:
+        while not self._stop.is_set():
+            try:
+                client, _ = self._sock.accept()
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            client.settimeout(None)
+            try:
+                upstream = socket.create_connection((self.upstream.host, self.upstream.port), timeout=5.0)
+            except OSError as exc:
+                print(f"netem: cannot connect to upstream {self.upstream}: {exc}", file=self._log, flush=True)
+                client.close()
+                continue
+            upstream.settimeout(None)
+            self._conns.append(_TcpConnection(client, upstream, self.up, self.down))
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+        self._sock.close()
+        for c in self._conns:
+            c.close()
+
+
+class _UdpForwarder:
+    """Forwards datagrams: one upstream socket per client address (a NAT-like mapping)."""
+
+    def __init__(self, listen: Endpoint, upstream: Endpoint, up: Direction, down: Direction) -> None:
+        self.listen, self.upstream, self.up, self.down = listen, upstream, up, down
+        self._sock = socket.socket(listen.family, socket.SOCK_DGRAM)
+        try:
+            self._sock.bind((listen.host, listen.port))
+        except OSError as exc:
+            self._sock.close()
+            raise UsageError(f"cannot listen on {listen}: {exc.strerror}") from None
+        self._sel = selectors.DefaultSelector()
+        self._sel.register(self._sock, selectors.EVENT_READ, None)
+        self._maps: dict[Any, socket.socket] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="netem-udp", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _run(self) -> None:
+        set_realtime(self.up.release.rt_priority - 1)
+        while not self._stop.is_set():
+            for key, _ in self._sel.select(_POLL_S):
+                client = key.data
+                sock: socket.socket = key.fileobj  # type: ignore[assignment]
+                try:
+                    data, addr = sock.recvfrom(_CHUNK)
+                except OSError:
+                    continue
+                now = time.monotonic_ns()
+                if client is None:  # from a client, going up
+                    out = self._maps.get(addr)
+                    if out is None:
+                        out = socket.socket(self.upstream.family, socket.SOCK_DGRAM)
+                        out.connect((self.upstream.host, self.upstream.port))
+                        self._maps[addr] = out
+                        self._sel.register(out, selectors.EVENT_READ, addr)
+                    self._forward(self.up, data, now, lambda b, s=out: s.send(b))
+                else:  # from upstream, going down to `client`
+                    self._forward(self.down, data, now, lambda b, c=client: self._sock.sendto(b, c))
+
+    @staticmethod
+    def _forward(d: Direction, data: bytes, now: int, send: Any) -> None:
+        for release_ns in d.link.plan(now, reliable=False):
+            if not d.reserve(len(data), block=False):
+                continue
+
+            def action(data: bytes = data) -> None:
+                try:
+                    send(data)
+                except OSError:
+                    d.send_errors += 1
+                d.released(len(data), now)
+
+            d.release.schedule(release_ns, action)
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+        for s in (self._sock, *self._maps.values()):
+            s.close()
+        self._sel.close()
+
+
+class Proxy:
+    """A delay proxy over (listen, upstream) endpoint pairs, sharing one model and two directions."""
+
+    def __init__(
+        self,
+        model: NetemModel,
+        pairs: list[tuple[Endpoint, Endpoint]],
+        max_rate_mbps: float = 100.0,
+        spin_ns: int = DEFAULT_SPIN_NS,
+        rt_priority: int = 0,
+        log: Any = sys.stderr,
+    ) -> None:
+        if set(model.links) != {"up", "down"}:
+            raise ValueError("a proxy model needs directions 'up' and 'down'")
+        rate = max_rate_mbps * 1e6 / 8
+        self.model = model
+        self.directions = {n: Direction(n, model.links[n], rate, spin_ns, rt_priority, log) for n in ("up", "down")}
+        self.pairs = pairs
+        self._forwarders: list[_TcpForwarder | _UdpForwarder] = []
+        up, down = self.directions["up"], self.directions["down"]
+        try:
+            for listen, upstream in pairs:
+                if listen.proto != upstream.proto:
+                    raise UsageError(f"{listen} and {upstream}: listen and upstream must use the same protocol")
+                if listen.proto == "tcp":
+                    self._forwarders.append(_TcpForwarder(listen, upstream, up, down, log))
+                else:
+                    self._forwarders.append(_UdpForwarder(listen, upstream, up, down))
+        except UsageError:
+            self.stop()
+            raise
+
+    def start(self) -> None:
+        for d in self.directions.values():
+            d.release.start()
+        for f in self._forwarders:
+            f.start()
+
+    def stop(self) -> None:
+        for f in self._forwarders:
+            f.stop()
+        for d in self.directions.values():
+            d.release.stop()
+
+    def stats(self) -> dict[str, Any]:
+        """What the proxy applied: per-direction parameters, counters, actual hold times; the change log."""
+        return {
+            "pairs": [[str(a), str(b)] for a, b in self.pairs],
+            "directions": {n: d.stats() for n, d in self.directions.items()},
+            "changes": self.model.changes,
+        }
