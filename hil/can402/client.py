@@ -1,0 +1,361 @@
+"""The station-side client of one CiA 402 servo drive (real or emulated) on any python-can bus.
+
+`setup()` configures the drive over SDO (CST mode, max torque, heartbeats, deadline, the 1 kHz
+process image), starts it and walks the CiA 402 state machine to operation enabled. Each cycle,
+`sync()` sends SYNC and waits for this cycle's TPDOs, and `send_torque()` sends the RPDO the drive
+applies at the next SYNC (one cycle of actuation delay, DESIGN.md section 3). The client reads the
+bus itself, in the caller's thread: EMCYs and heartbeats are handled while it waits.
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+
+from hil.can402.pdo import Field, PdoLayout
+from hil.can402.protocol import (
+    CW_DISABLE_VOLTAGE,
+    CW_ENABLE_OPERATION,
+    CW_FAULT_RESET,
+    CW_SHUTDOWN,
+    CW_SWITCH_ON,
+    EMCY_BASE,
+    HEARTBEAT_BASE,
+    MODE_CST,
+    NMT_ID,
+    PDO_NOT_VALID,
+    RPDO_BASES,
+    SDO_RX_BASE,
+    SDO_TX_BASE,
+    SYNC_ID,
+    TPDO_BASES,
+    NmtCommand,
+    NmtState,
+    SdoAbortCode,
+    State402,
+    decode_statusword,
+)
+from hil.can402.sdo_client import SdoClient
+from hil.scaling import DriveScaling
+
+# The usual 1 kHz CST image (DESIGN.md section 4); the force sensor object is a parameter.
+RPDO1 = (Field(0x6040, 0, "H"), Field(0x6071, 0, "h"))
+TPDO1 = (Field(0x6041, 0, "H"), Field(0x6064, 0, "i"), Field(0x6077, 0, "h"))
+TPDO2_VELOCITY = Field(0x606C, 0, "i")
+EMULATED_FORCE_SENSOR = Field(0x2401, 0, "i")
+
+
+class DriveError(Exception):
+    """The drive did not do what the client asked (timeout, refusal, unexpected state)."""
+
+
+@dataclass(frozen=True)
+class Emcy:
+    """An emergency message: error code (e.g. 0x8130), error register, manufacturer bytes."""
+
+    node_id: int
+    code: int
+    register: int
+    data: bytes
+    time_s: float  # time.monotonic() at reception
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """One cycle's feedback in SI units. complete is False when a TPDO did not arrive in time; the
+    missing values are then the last ones received."""
+
+    cycle: int
+    position_m: float
+    velocity_mps: float
+    force_n: float
+    torque_n: float
+    statusword: int
+    state: State402 | None
+    complete: bool
+
+
+class DriveClient:
+    """Client of drive `node_id` on `bus`, converting with `scaling` (the drive's resolution).
+
+    cycle_period_s: the SYNC period (s), written to 0x1006; heartbeat_period_s: how often (s) this
+    client (node client_node_id) produces its heartbeat, counted in sync() calls so that logical-time
+    runs stay deterministic; heartbeat_timeout_s: the drive's consumer time for it (0x1016);
+    drive_heartbeat_s: the drive's producer time (0x1017); rpdo_deadline_s: RPDO1 deadline (0x1400
+    sub5); abort_option: 0x6007; feedback_timeout_s: how long sync() waits for the TPDOs;
+    force_field: the object carrying the force sensor (in counts of scaling.force_resolution_n);
+    on_emcy: called for each EMCY, in the thread that called the client.
+    """
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        node_id: int,
+        scaling: DriveScaling,
+        *,
+        cycle_period_s: float = 1e-3,
+        client_node_id: int = 0x7F,
+        heartbeat_period_s: float = 0.1,
+        heartbeat_timeout_s: float = 0.35,
+        drive_heartbeat_s: float = 0.1,
+        rpdo_deadline_s: float = 0.05,
+        abort_option: int = 1,
+        feedback_timeout_s: float | None = None,
+        sdo_timeout_s: float = 0.5,
+        state_timeout_s: float = 0.5,
+        force_field: Field = EMULATED_FORCE_SENSOR,
+        on_emcy: Callable[[Emcy], None] | None = None,
+    ) -> None:
+        if not 1 <= node_id <= 127 or not 1 <= client_node_id <= 127 or node_id == client_node_id:
+            raise ValueError(f"node ids must be distinct and in 1..127, got {node_id}, {client_node_id}")
+        if not cycle_period_s > 0:
+            raise ValueError(f"cycle_period_s must be > 0, got {cycle_period_s}")
+        self.bus = bus
+        self.node_id = node_id
+        self.scaling = scaling
+        self.cycle_period_s = cycle_period_s
+        self.client_node_id = client_node_id
+        self.heartbeat_timeout_s = heartbeat_timeout_s
+        self.drive_heartbeat_s = drive_heartbeat_s
+        self.rpdo_deadline_s = rpdo_deadline_s
+        self.abort_option = abort_option
+        self.feedback_timeout_s = 0.8 * cycle_period_s if feedback_timeout_s is None else feedback_timeout_s
+        self.sdo_timeout_s = sdo_timeout_s
+        self.state_timeout_s = state_timeout_s
+        self.on_emcy = on_emcy
+        self._heartbeat_every = max(1, round(heartbeat_period_s / cycle_period_s))
+        self.rpdo1 = PdoLayout(RPDO1)
+        self.tpdo1 = PdoLayout(TPDO1)
+        self.tpdo2 = PdoLayout((TPDO2_VELOCITY, force_field))
+        self._tpdo1_id = TPDO_BASES[0] + node_id
+        self._tpdo2_id = TPDO_BASES[1] + node_id
+        self.sdo = SdoClient(self._sdo_request)
+        self.emcys: deque[Emcy] = deque(maxlen=1000)
+        self.emcy_count = 0
+        self.missed_feedback = 0  # cycles whose TPDOs did not all arrive in time
+        self.stale_frames = 0  # TPDOs that arrived after their cycle's timeout
+        self.fault_count = 0  # entries into fault seen in the statusword
+        self.drive_nmt_state: NmtState | None = None
+        self.cycle = 0
+        self._sdo_response: bytes | None = None
+        self._got: set[int] = set()
+        self._raw1: tuple[int, int, int] = (0, 0, 0)
+        self._raw2: tuple[int, int] = (0, 0)
+        self._controlword = CW_DISABLE_VOLTAGE
+        self._torque_permille = 0
+        self._last_state: State402 | None = None
+        self._closed = False
+        self._sync_msg = can.Message(arbitration_id=SYNC_ID, data=b"", is_extended_id=False)
+        self._heartbeat_msg = can.Message(
+            arbitration_id=HEARTBEAT_BASE + client_node_id, data=bytes([NmtState.OPERATIONAL]), is_extended_id=False
+        )
+
+    # ---- bus reception ----------------------------------------------------------------------
+
+    def _send(self, msg: can.Message) -> None:
+        try:
+            self.bus.send(msg, timeout=self.sdo_timeout_s)
+        except can.CanError as exc:
+            raise DriveError(f"node {self.node_id}: send failed: {exc}") from exc
+
+    def _dispatch(self, msg: can.Message) -> None:
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+            return
+        cob = msg.arbitration_id
+        data = msg.data
+        if cob == self._tpdo1_id:
+            if len(data) >= self.tpdo1.size:
+                self._raw1 = self.tpdo1.struct.unpack_from(data)  # type: ignore[assignment]
+                self._got.add(cob)
+                self._track_state(self._raw1[0])
+        elif cob == self._tpdo2_id:
+            if len(data) >= self.tpdo2.size:
+                self._raw2 = self.tpdo2.struct.unpack_from(data)  # type: ignore[assignment]
+                self._got.add(cob)
+        elif cob == SDO_TX_BASE + self.node_id:
+            self._sdo_response = bytes(data).ljust(8, b"\0")
+        elif cob == EMCY_BASE + self.node_id:
+            if len(data) >= 3:
+                code, register = struct.unpack_from("<HB", data)
+                emcy = Emcy(self.node_id, code, register, bytes(data[3:]), time.monotonic())
+                self.emcys.append(emcy)
+                self.emcy_count += 1
+                if self.on_emcy is not None:
+                    self.on_emcy(emcy)
+        elif cob == HEARTBEAT_BASE + self.node_id and len(data) == 1:
+            try:
+                self.drive_nmt_state = NmtState(data[0] & 0x7F)
+            except ValueError:
+                self.drive_nmt_state = None
+
+    def _track_state(self, statusword: int) -> None:
+        state = decode_statusword(statusword)
+        if state == State402.FAULT and self._last_state != State402.FAULT:
+            self.fault_count += 1
+        self._last_state = state
+
+    def poll(self) -> None:
+        """Handle every frame already received (EMCYs, heartbeats), without waiting."""
+        while (msg := self.bus.recv(0.0)) is not None:
+            self._dispatch(msg)
+
+    def _wait(self, done: Callable[[], bool], timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return False
+            msg = self.bus.recv(remaining)
+            if msg is not None:
+                self._dispatch(msg)
+        return True
+
+    # ---- SDO and NMT ------------------------------------------------------------------------
+
+    def _sdo_request(self, data: bytes) -> bytes:
+        self._sdo_response = None
+        self._send(can.Message(arbitration_id=SDO_RX_BASE + self.node_id, data=data, is_extended_id=False))
+        if not self._wait(lambda: self._sdo_response is not None, self.sdo_timeout_s):
+            index, subindex = struct.unpack_from("<HB", data, 1)
+            abort = struct.pack("<BHBI", 0x80, index, subindex, SdoAbortCode.TIMEOUT)
+            self._send(can.Message(arbitration_id=SDO_RX_BASE + self.node_id, data=abort, is_extended_id=False))
+            raise DriveError(f"node {self.node_id}: no SDO response for 0x{index:04X}:{subindex:02X}")
+        assert self._sdo_response is not None
+        return self._sdo_response
+
+    def nmt(self, command: NmtCommand) -> None:
+        """Send an NMT command to the drive."""
+        self._send(can.Message(arbitration_id=NMT_ID, data=bytes([command, self.node_id]), is_extended_id=False))
+
+    # ---- configuration and state machine ----------------------------------------------------
+
+    def _map_pdo(self, comm: int, mapping: int, cob_id: int, fields: tuple[Field, ...], deadline_ms: int) -> None:
+        """The standard remapping procedure: disable, clear, map, count, enable."""
+        w = self.sdo.write
+        w(comm, 1, cob_id | PDO_NOT_VALID, "I")
+        w(comm, 2, 1, "B")  # synchronous, every SYNC
+        if deadline_ms:
+            w(comm, 5, deadline_ms, "H")
+        w(mapping, 0, 0, "B")
+        for sub, f in enumerate(fields, start=1):
+            w(mapping, sub, f.mapping, "I")
+        w(mapping, 0, len(fields), "B")
+        w(comm, 1, cob_id, "I")
+
+    def _disable_pdo(self, comm: int) -> None:
+        cob = self.sdo.read(comm, 1, "I")
+        if not cob & PDO_NOT_VALID:
+            self.sdo.write(comm, 1, cob | PDO_NOT_VALID, "I")
+
+    def setup(self) -> None:
+        """Configure the drive and bring it to operation enabled in CST with zero torque."""
+        self.poll()
+        self.nmt(NmtCommand.ENTER_PRE_OPERATIONAL)
+        device_type = self.sdo.read(0x1000, 0, "I")
+        if device_type & 0xFFFF != 402:
+            raise DriveError(f"node {self.node_id} is not a CiA 402 drive (0x1000 = 0x{device_type:08X})")
+        w = self.sdo.write
+        n = self.node_id
+        w(0x6071, 0, 0, "h")
+        w(0x6060, 0, MODE_CST, "b")
+        w(0x6072, 0, self.scaling.max_torque_permille, "H")
+        w(0x6007, 0, self.abort_option, "h")
+        w(0x1006, 0, round(self.cycle_period_s * 1e6), "I")
+        w(0x1017, 0, round(self.drive_heartbeat_s * 1000), "H")
+        self._map_pdo(0x1400, 0x1600, RPDO_BASES[0] + n, RPDO1, round(self.rpdo_deadline_s * 1000))
+        self._map_pdo(0x1800, 0x1A00, TPDO_BASES[0] + n, TPDO1, 0)
+        self._map_pdo(0x1801, 0x1A01, TPDO_BASES[1] + n, self.tpdo2.fields, 0)
+        for comm in (0x1401, 0x1402, 0x1403, 0x1802, 0x1803):
+            self._disable_pdo(comm)
+        w(0x1016, 1, self.client_node_id << 16 | round(self.heartbeat_timeout_s * 1000), "I")
+        self.nmt(NmtCommand.START)
+        self.enable()
+
+    @property
+    def state(self) -> State402 | None:
+        """The drive's state, read now over SDO."""
+        return decode_statusword(self.sdo.read(0x6041, 0, "H"))
+
+    def _command(self, controlword: int, expected: State402) -> None:
+        self.sdo.write(0x6040, 0, controlword, "H")
+        deadline = time.monotonic() + self.state_timeout_s
+        while (state := self.state) != expected:
+            if time.monotonic() > deadline:
+                raise DriveError(f"node {self.node_id}: controlword 0x{controlword:04X} gave {state}, not {expected}")
+
+    def enable(self) -> None:
+        """Walk the state machine to operation enabled (fault reset first if in fault), zero torque."""
+        self._torque_permille = 0
+        state = self.state
+        if state in (State402.FAULT, State402.FAULT_REACTION_ACTIVE):
+            self.sdo.write(0x6040, 0, CW_DISABLE_VOLTAGE, "H")
+            self._command(CW_FAULT_RESET, State402.SWITCH_ON_DISABLED)
+        elif state == State402.QUICK_STOP_ACTIVE:
+            self._command(CW_DISABLE_VOLTAGE, State402.SWITCH_ON_DISABLED)
+        self.sdo.write(0x6071, 0, 0, "h")
+        self._command(CW_SHUTDOWN, State402.READY_TO_SWITCH_ON)
+        self._command(CW_SWITCH_ON, State402.SWITCHED_ON)
+        self._command(CW_ENABLE_OPERATION, State402.OPERATION_ENABLED)
+        self._controlword = CW_ENABLE_OPERATION
+
+    # ---- the cycle --------------------------------------------------------------------------
+
+    def sync(self) -> Feedback:
+        """Send SYNC and wait (up to feedback_timeout_s) for this cycle's TPDOs; return them in SI."""
+        while (msg := self.bus.recv(0.0)) is not None:
+            if msg.arbitration_id in (self._tpdo1_id, self._tpdo2_id):
+                self.stale_frames += 1
+            self._dispatch(msg)
+        self._got.clear()
+        if self.cycle % self._heartbeat_every == 0:
+            self._send(self._heartbeat_msg)
+        self._send(self._sync_msg)
+        complete = self._wait(lambda: len(self._got) == 2, self.feedback_timeout_s)
+        if not complete:
+            self.missed_feedback += 1
+        sc = self.scaling
+        statusword, position, torque = self._raw1
+        velocity, force = self._raw2
+        fb = Feedback(
+            cycle=self.cycle,
+            position_m=sc.position_m(position),
+            velocity_mps=sc.velocity_mps(velocity),
+            force_n=sc.force_n(force),
+            torque_n=sc.torque_n(torque),
+            statusword=statusword,
+            state=decode_statusword(statusword),
+            complete=complete,
+        )
+        self.cycle += 1
+        return fb
+
+    def send_torque(self, force_n: float) -> int:
+        """Send RPDO1 (controlword, target torque) for the next SYNC; returns the per mille sent."""
+        self._torque_permille = self.scaling.torque_permille(force_n)
+        self._send_rpdo()
+        return self._torque_permille
+
+    def _send_rpdo(self) -> None:
+        data = self.rpdo1.struct.pack(self._controlword, self._torque_permille)
+        self._send(can.Message(arbitration_id=RPDO_BASES[0] + self.node_id, data=data, is_extended_id=False))
+
+    def shutdown(self) -> None:
+        """Torque zero, then switch on disabled; stop the drive's monitoring of this client. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self._controlword = CW_DISABLE_VOLTAGE
+        self._torque_permille = 0
+        self._send_rpdo()
+        self.sdo.write(0x6071, 0, 0, "h")
+        self.sdo.write(0x6040, 0, CW_DISABLE_VOLTAGE, "H")
+        self.sdo.write(0x1016, 1, 0, "I")
+        self.nmt(NmtCommand.ENTER_PRE_OPERATIONAL)
+        if self.state != State402.SWITCH_ON_DISABLED:
+            raise DriveError(f"node {self.node_id} did not reach switch on disabled")
+

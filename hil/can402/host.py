@@ -1,0 +1,153 @@
+"""Hosting emulated drives on a python-can bus: all nodes of one bus behind one Bus and one Notifier.
+
+`DriveHost` owns the Notifier that feeds every node, a lock that serialises the nodes, a timer
+thread for real-time nodes (heartbeats, deadline monitoring) and optional traffic loggers (e.g.
+`can.Logger("trace.blf")`). `EmulatedDrive` is the one-drive convenience a station uses by default.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import can
+
+from hil.can402.drive import Cia402Drive
+from hil.servo import ServoAxis
+
+
+class _Dispatch(can.Listener):
+    """Notifier listener that hands frames to the host (no stop(): see DESIGN.md section 7)."""
+
+    def __init__(self, host: DriveHost) -> None:
+        self._host = host
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self._host.dispatch(msg)
+
+    def on_error(self, exc: Exception) -> None:
+        self._host.bus_errors += 1
+
+
+class DriveHost:
+    """Runs emulated drive nodes on one bus. loggers receive every frame sent and received.
+
+    send_timeout_s: how long a send may block (s) before the frame is dropped and counted.
+    """
+
+    def __init__(
+        self, bus: can.BusABC, loggers: Sequence[can.Listener] = (), send_timeout_s: float = 0.05
+    ) -> None:
+        self.bus = bus
+        self.loggers = list(loggers)
+        self.send_timeout_s = send_timeout_s
+        self.send_errors = 0
+        self.bus_errors = 0
+        self.nodes: list[Cia402Drive] = []
+        self._lock = threading.RLock()
+        self._stop = threading.Event()
+        self._timer: threading.Thread | None = None
+        self._notifier = can.Notifier(bus, [_Dispatch(self)], timeout=0.1)
+
+    def add_drive(
+        self,
+        node_id: int,
+        axis: ServoAxis,
+        *,
+        deterministic: bool = False,
+        nominal_period_s: float = 1e-3,
+    ) -> Cia402Drive:
+        """Create a drive node on this bus; it sends its boot-up message at once."""
+        with self._lock:
+            if any(n.node_id == node_id for n in self.nodes):
+                raise ValueError(f"node id {node_id} is already on this bus")
+            node = Cia402Drive(
+                node_id, axis, self._send, deterministic=deterministic, nominal_period_s=nominal_period_s
+            )
+            self.nodes.append(node)
+        if not deterministic and self._timer is None:
+            self._timer = threading.Thread(target=self._run_timers, name="can402-timers", daemon=True)
+            self._timer.start()
+        return node
+
+    def _send(self, msg: can.Message) -> None:
+        try:
+            self.bus.send(msg, timeout=self.send_timeout_s)
+        except can.CanError:
+            self.send_errors += 1
+            return
+        if self.loggers:
+            msg.timestamp = time.time()
+            for logger in self.loggers:
+                logger.on_message_received(msg)
+
+    def dispatch(self, msg: can.Message) -> None:
+        """Hand one received frame to every node (called from the Notifier thread)."""
+        with self._lock:
+            for node in self.nodes:
+                node.handle(msg)
+            if self.loggers and not any(msg.arbitration_id in n.transmit_ids for n in self.nodes):
+                for logger in self.loggers:  # (own frames echoed back were logged when sent)
+                    logger.on_message_received(msg)
+
+    def _run_timers(self) -> None:
+        while not self._stop.is_set():
+            with self._lock:
+                waits = [n.poll() - n.now() for n in self.nodes if not n.deterministic]
+            self._stop.wait(min(0.05, max(0.0005, min(waits, default=0.05))))
+
+    def close(self) -> None:
+        """Stop the Notifier, the timer thread and the loggers (the bus is left to its owner)."""
+        self._stop.set()
+        if self._timer is not None:
+            self._timer.join(1.0)
+        self._notifier.stop()
+        for logger in self.loggers:
+            logger.stop()
+
+
+class EmulatedDrive:
+    """One emulated drive on a bus: given a bus, or a channel it opens (default interface virtual).
+
+    With log_path (.asc, .blf, ...) every frame the drive sends or receives is written with
+    `can.Logger`. Use as a context manager or call close().
+    """
+
+    def __init__(
+        self,
+        bus_or_channel: can.BusABC | str,
+        node_id: int,
+        axis: ServoAxis,
+        *,
+        interface: str = "virtual",
+        deterministic: bool = False,
+        nominal_period_s: float = 1e-3,
+        log_path: str | Path | None = None,
+    ) -> None:
+        if isinstance(bus_or_channel, can.BusABC):
+            self.bus, self._owns_bus = bus_or_channel, False
+        else:
+            self.bus, self._owns_bus = can.Bus(channel=bus_or_channel, interface=interface), True
+        loggers = [can.Logger(str(log_path))] if log_path is not None else []
+        self.host = DriveHost(self.bus, loggers)
+        self.node = self.host.add_drive(
+            node_id, axis, deterministic=deterministic, nominal_period_s=nominal_period_s
+        )
+        self.axis = axis
+
+    @property
+    def node_id(self) -> int:
+        return self.node.node_id
+
+    def close(self) -> None:
+        self.host.close()
+        if self._owns_bus:
+            self.bus.shutdown()
+
+    def __enter__(self) -> EmulatedDrive:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

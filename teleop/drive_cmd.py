@@ -1,0 +1,102 @@
+"""`teleop drive`: run one emulated CiA 402 drive (master or slave world) on a CAN bus until SIGINT/SIGTERM."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import threading
+from pathlib import Path
+
+import can
+
+from hil.can402 import EmulatedDrive
+from hil.cli_errors import UsageError, non_negative_float, positive_float
+from hil.plant import Impedance
+from hil.scaling import DriveScaling
+from hil.servo import ServoAxis
+from master_station.operator import PulseProfile
+from master_station.world import DeviceHandWorld
+from slave_station.world import RobotEnvironmentWorld
+
+INTERFACES = ("virtual", "udp_multicast", "socketcan")
+
+
+def node_id(text: str) -> int:
+    """argparse type: a CANopen node id, 1..127."""
+    try:
+        value = int(text, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if not 1 <= value <= 127:
+        raise argparse.ArgumentTypeError(f"must be in 1..127, got {text}")
+    return value
+
+
+def build_axis(side: str, force_noise_std_n: float = 0.0, seed: int = 0) -> ServoAxis:
+    """The paper's world for a side behind the suggested drive scaling."""
+    if side == "master":
+        world = DeviceHandWorld(Impedance(0.1, 0.6), Impedance(1.0, 1.0, 3.0), PulseProfile())
+        scaling = DriveScaling(rated_force_n=10.0)
+    else:
+        world = RobotEnvironmentWorld(Impedance(5.0, 1.5), Impedance(1.0, 10.0, 50.0))
+        scaling = DriveScaling(rated_force_n=50.0)
+    return ServoAxis(world, scaling, force_noise_std_n=force_noise_std_n, seed=seed)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("drive", help="run an emulated CiA 402 servo drive on a CAN bus")
+    p.add_argument("--side", choices=("master", "slave"), required=True, help="which world the drive holds")
+    p.add_argument("--interface", choices=INTERFACES, default="udp_multicast", help="python-can interface")
+    p.add_argument("--channel", default=None, help="python-can channel (default: the interface's)")
+    p.add_argument("--node-id", type=node_id, required=True, help="CANopen node id, 1..127")
+    p.add_argument("--deterministic", action="store_true", help="advance the world by --period per SYNC")
+    p.add_argument("--period", type=positive_float, default=1e-3, help="nominal SYNC period (s)")
+    p.add_argument("--force-noise", type=non_negative_float, default=0.0, help="force sensor noise std (N)")
+    p.add_argument("--seed", type=int, default=0, help="force sensor noise seed")
+    p.add_argument("--log", type=Path, default=None, help="log CAN traffic to this .asc/.blf/.log file")
+    p.set_defaults(run=run)
+
+
+def _open_bus(interface: str, channel: str | None) -> can.BusABC:
+    kwargs = {} if channel is None else {"channel": channel}
+    if interface == "virtual" and channel is None:
+        kwargs["channel"] = "teleop"
+    try:
+        return can.Bus(interface=interface, **kwargs)
+    except (OSError, can.CanError, ValueError, ImportError) as exc:
+        raise UsageError(f"cannot open {interface} channel {channel}: {exc}") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.log is not None and args.log.suffix.lower() not in can.io.MESSAGE_WRITERS:
+        raise UsageError(f"--log: unsupported file type {args.log.suffix!r} (use .asc, .blf, .log, .csv)")
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    bus = _open_bus(args.interface, args.channel)
+    try:
+        drive = EmulatedDrive(
+            bus,
+            args.node_id,
+            build_axis(args.side, args.force_noise, args.seed),
+            deterministic=args.deterministic,
+            nominal_period_s=args.period,
+            log_path=args.log,
+        )
+        print(f"teleop drive: {args.side} drive node {args.node_id} on {args.interface} ready", flush=True)
+        while not stop.wait(0.5):
+            pass
+        node = drive.node
+        drive.close()
+        summary = {
+            "node_id": args.node_id,
+            "state": node.state.name,
+            "malformed_frames": node.malformed_frames,
+            "ignored_frames": node.ignored_frames,
+            "send_errors": drive.host.send_errors,
+        }
+        print(json.dumps(summary), flush=True)
+    finally:
+        bus.shutdown()
+    return 0
