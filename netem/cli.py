@@ -157,9 +157,14 @@ def _cmd_proxy(args: argparse.Namespace) -> int:
                  f"down {down_ms:g} ms"
                  + (f"; control {args.control} key netem/{args.name}/{{set,stats}}" if args.control else "")
                  + f"; use Zenoh open/accept timeouts >= {timeout_ms} ms")
+        if args.ready_file is not None:  # complete before anyone sees it
+            tmp = args.ready_file.with_name(args.ready_file.name + ".tmp")
+            try:
+                tmp.write_text(ready + "\n")
+                tmp.replace(args.ready_file)
+            except OSError as exc:
+                raise UsageError(f"cannot write --ready-file {args.ready_file}: {exc.strerror}") from None
         print(ready, flush=True)
-        if args.ready_file is not None:
-            args.ready_file.write_text(ready + "\n")
         stop.wait()
     finally:
         runner.stop()
@@ -168,7 +173,10 @@ def _cmd_proxy(args: argparse.Namespace) -> int:
             session.close()
     stats = json.dumps(proxy.stats())
     if args.stats_json is not None:
-        args.stats_json.write_text(stats + "\n")
+        try:
+            args.stats_json.write_text(stats + "\n")
+        except OSError as exc:
+            raise UsageError(f"cannot write --stats-json {args.stats_json}: {exc.strerror}") from None
     else:
         print(stats, flush=True)
     return 0

@@ -19,6 +19,8 @@ from netem.model import Link, LinkParams
 from netem.release import DEFAULT_SPIN_NS, ReleaseThread
 from netem.stats import Window
 
+_CLOCK_REFRESH_NS = 1_000_000_000  # re-read the CLOCK_REALTIME - CLOCK_MONOTONIC offset every second
+
 
 class PlayoutBuffer:
     """Hold each payload until sent_at_ns(payload) + delay, then deliver(payload) on a release thread.
@@ -63,6 +65,8 @@ class PlayoutBuffer:
         self._window_ns = int(offset_window_s * 1e9 / 2)
         self._offset_blocks: list[int | None] = [None, None]
         self._block_start_ns = time.monotonic_ns()
+        self._clock_offset_at_ns = -_CLOCK_REFRESH_NS
+        self._wall_minus_mono_ns = 0
 
     def start(self) -> None:
         self._release.start()
@@ -84,7 +88,9 @@ class PlayoutBuffer:
             self.received += 1
             self.transit.add(transit_ns)
             self._note_offset(transit_ns, mono_now)
-            sent_mono = sent_ns - (wall_now - mono_now)
+            if mono_now - self._clock_offset_at_ns > _CLOCK_REFRESH_NS:  # steady conversion, ties kept
+                self._clock_offset_at_ns, self._wall_minus_mono_ns = mono_now, wall_now - mono_now
+            sent_mono = sent_ns - self._wall_minus_mono_ns
             for release_ns in self.link.plan(sent_mono, self._reliable):
                 if self._ordered:
                     release_ns = max(release_ns, self._last_release_ns)
