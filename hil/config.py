@@ -88,8 +88,9 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], path: str = "") -> T:
         raise ConfigError(f"{path}: {exc}" if path else str(exc)) from None
 
 
-def load_toml(cls: type[T], path: str | Path) -> T:
-    """Read a TOML file into dataclass `cls`."""
+def load_toml(cls: type[T], path: str | Path, own_keys_only: bool = False) -> T:
+    """Read a TOML file into dataclass `cls`; with own_keys_only, top-level keys that are not fields of
+    `cls` are ignored (a station reading a whole scenario file takes its own keys)."""
     p = Path(path)
     try:
         with p.open("rb") as fh:
@@ -98,6 +99,9 @@ def load_toml(cls: type[T], path: str | Path) -> T:
         raise ConfigError(f"cannot read config {p}: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    if own_keys_only:
+        names = {f.name for f in dataclasses.fields(cls)}
+        data = {k: v for k, v in data.items() if k in names}
     try:
         return from_mapping(cls, data)
     except ConfigError as exc:
@@ -133,3 +137,35 @@ def with_overrides(obj: T, overrides: Mapping[str, Any]) -> T:
             node = child
         node[parts[-1]] = value
     return from_mapping(type(obj), data)
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise ConfigError(f"cannot write {type(value).__name__} to TOML")
+
+
+def to_toml(obj: Any) -> str:
+    """A dataclass (or mapping) as a TOML document that `load_toml` reads back."""
+    lines: list[str] = []
+
+    def table(data: Mapping[str, Any], prefix: str) -> None:
+        scalars = {k: v for k, v in data.items() if not isinstance(v, Mapping)}
+        tables = {k: v for k, v in data.items() if isinstance(v, Mapping)}
+        if prefix and scalars:
+            lines.append(f"[{prefix}]")
+        for k, v in scalars.items():
+            lines.append(f"{k} = {_toml_value(v)}")
+        if scalars:
+            lines.append("")
+        for k, v in tables.items():
+            table(v, f"{prefix}.{k}" if prefix else k)
+
+    table(to_mapping(obj), "")
+    return "\n".join(lines)

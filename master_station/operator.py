@@ -7,7 +7,7 @@ import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 
 class ForceProfile(Protocol):
@@ -133,3 +133,24 @@ class CsvProfile:
         i = bisect.bisect_right(t, t_s)
         w = (t_s - t[i - 1]) / (t[i] - t[i - 1])
         return f[i - 1] + w * (f[i] - f[i - 1])
+
+
+PROFILES: dict[str, Any] = {
+    "pulse": PulseProfile,
+    "step": StepProfile,
+    "sine": SineProfile,
+    "chirp": ChirpProfile,
+    "csv": CsvProfile,
+}
+
+
+def make_profile(spec: dict[str, Any]) -> ForceProfile:
+    """A profile from {"kind": "pulse"|"step"|"sine"|"chirp"|"csv", ...its fields} (kind defaults to pulse)."""
+    spec = dict(spec)
+    kind = spec.pop("kind", "pulse")
+    if kind not in PROFILES:
+        raise ValueError(f"operator.kind: unknown profile {kind!r} (known: {', '.join(PROFILES)})")
+    try:
+        return PROFILES[kind](**spec)
+    except TypeError as exc:
+        raise ValueError(f"operator: bad field for {kind} profile ({exc})") from None

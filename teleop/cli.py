@@ -12,7 +12,7 @@ import sys
 
 from hil.cli_errors import OneLineArgumentParser, UsageError
 
-SUBCOMMANDS = ["teleop.simulate_cmd", "teleop.drive_cmd"]
+SUBCOMMANDS = ["teleop.simulate_cmd", "teleop.drive_cmd", "teleop.demo_cmd"]
 
 
 def build_parser() -> OneLineArgumentParser:

@@ -20,10 +20,11 @@ from hil.metrics import effort_metrics, instability, tracking_metrics
 from hil.scaling import DriveScaling
 from hil.servo import ServoAxis
 from master_station.controller import MasterController
+from master_station.operator import make_profile
 from master_station.world import DeviceHandWorld
 from slave_station.controller import SlaveController
 from slave_station.world import RobotEnvironmentWorld
-from teleop.scenario import Scenario, make_profile
+from teleop.scenario import Scenario
 
 TRACE_COLUMNS = (
     "t", "x_m", "dx_m", "f_h", "x_s", "dx_s", "f_e", "u_m", "u_s", "s_m", "s_s", "e_p", "e_f",

@@ -13,36 +13,12 @@ from typing import Any
 
 from hil.plant import Impedance
 from hil.scaling import DriveScaling
+from master_station.config import default_master_drive, paper_device, paper_hand
 from master_station.controller import MasterControllerParams
-from master_station.operator import (
-    ChirpProfile,
-    CsvProfile,
-    ForceProfile,
-    PulseProfile,
-    SineProfile,
-    StepProfile,
-)
+from master_station.operator import make_profile
+from slave_station.config import default_slave_drive, paper_environment, paper_robot
 from slave_station.controller import SlaveControllerParams
-
-PROFILES: dict[str, Any] = {
-    "pulse": PulseProfile,
-    "step": StepProfile,
-    "sine": SineProfile,
-    "chirp": ChirpProfile,
-    "csv": CsvProfile,
-}
-
-
-def make_profile(spec: dict[str, Any]) -> ForceProfile:
-    """An operator force profile from {"kind": "pulse"|"step"|"sine"|"chirp"|"csv", ...its fields}."""
-    spec = dict(spec)
-    kind = spec.pop("kind", "pulse")
-    if kind not in PROFILES:
-        raise ValueError(f"operator.kind: unknown profile {kind!r} (known: {', '.join(PROFILES)})")
-    try:
-        return PROFILES[kind](**spec)
-    except TypeError as exc:
-        raise ValueError(f"operator: bad field for {kind} profile ({exc})") from None
+from slave_station.safe_hold import SafeHoldParams
 
 
 @dataclass(frozen=True)
@@ -57,14 +33,15 @@ class Scenario:
     paper_step_s: float = 1e-4
     seed: int = 0
     operator: dict[str, Any] = field(default_factory=lambda: {"kind": "pulse"})
-    master_device: Impedance = field(default_factory=lambda: Impedance(0.1, 0.6))
-    hand: Impedance = field(default_factory=lambda: Impedance(1.0, 1.0, 3.0))
-    slave_robot: Impedance = field(default_factory=lambda: Impedance(5.0, 1.5))
-    environment: Impedance = field(default_factory=lambda: Impedance(1.0, 10.0, 50.0))
+    master_device: Impedance = field(default_factory=paper_device)
+    hand: Impedance = field(default_factory=paper_hand)
+    slave_robot: Impedance = field(default_factory=paper_robot)
+    environment: Impedance = field(default_factory=paper_environment)
     master: MasterControllerParams = field(default_factory=MasterControllerParams)
     slave: SlaveControllerParams = field(default_factory=SlaveControllerParams)
-    master_drive: DriveScaling = field(default_factory=lambda: DriveScaling(rated_force_n=10.0))
-    slave_drive: DriveScaling = field(default_factory=lambda: DriveScaling(rated_force_n=50.0))
+    safe_hold: SafeHoldParams = field(default_factory=SafeHoldParams)
+    master_drive: DriveScaling = field(default_factory=default_master_drive)
+    slave_drive: DriveScaling = field(default_factory=default_slave_drive)
     force_noise_std_n: float = 0.0
 
     def __post_init__(self) -> None:

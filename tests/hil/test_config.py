@@ -62,3 +62,12 @@ def test_overrides_by_dotted_path():
     assert sc.slave.reaching.epsilon == 0.3 and sc.delay_ms == 10.0
     with pytest.raises(ConfigError, match="unknown key"):
         with_overrides(Scenario(), {"slave.nope": 1.0})
+
+
+def test_toml_writer_round_trips(tmp_path):
+    from hil.config import to_toml
+
+    sc = with_overrides(Scenario(), {"slave.reaching.epsilon": 0.3, "operator": {"kind": "sine", "offset_n": 1.0}})
+    p = tmp_path / "s.toml"
+    p.write_text(to_toml(sc))
+    assert load_toml(Scenario, p) == sc

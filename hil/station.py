@@ -1,0 +1,289 @@
+"""What every station process does, whatever its role: options, start-up, the cycle, shutdown.
+
+A role (master or slave) supplies a `StationRole`: its world (for the emulated drive), its drive
+scaling, its trace columns and its `cycle`. This module opens the Zenoh session and the peer link,
+opens the CAN bus (with an emulated drive on it by default), waits for the peer, enables the drive,
+runs the control cycle on absolute deadlines, and on SIGINT/SIGTERM or at --duration sets the torque
+to zero, disables the drive, closes the link and the session and flushes the trace. It writes
+`<role>_trace.arrows` (incrementally) and `<role>_summary.json` into --out.
+
+Start-up and exit codes: 0 after a normal run; 2 for bad options; 3 when the peer was not seen
+within --peer-timeout; 4 when the drive could not be enabled.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+import time
+from array import array
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import can
+import numpy as np
+
+from hil.can402.client import DriveClient, Feedback
+from hil.can402.host import EmulatedDrive
+from hil.cli_errors import OneLineArgumentParser, UsageError, non_negative_float, positive_float, positive_int
+from hil.config import ConfigError, load_toml
+from hil.link import PeerLink
+from hil.loop import CycleLoop, TraceQueue
+from hil.record import TraceWriter
+from hil.scaling import DriveScaling
+from hil.servo import ServoAxis
+from hil.wire import DEFAULT_PREFIX
+from hil.zenoh_session import check_endpoint, open_session
+
+EXIT_NO_PEER = 3
+EXIT_DRIVE = 4
+
+
+class StationRole(Protocol):
+    """The role-specific part of a station."""
+
+    role: str
+    trace_columns: Sequence[str]
+    scaling: DriveScaling
+    rate_hz: float
+
+    def make_axis(self) -> ServoAxis:
+        """The emulated drive's physics (used only when the station hosts its own drive)."""
+
+    def cycle(self, t_s: float, fb: Feedback, link: PeerLink, now_mono_ns: int) -> tuple[float, Sequence[float]]:
+        """One control period: return the torque to command (N) and the trace row."""
+
+    def summary(self) -> dict[str, Any]:
+        """Role counters and figures for the summary file."""
+
+
+@dataclass
+class StationOptions:
+    rate_hz: float
+    duration_s: float | None
+    can_interface: str
+    can_channel: str
+    node_id: int
+    emulated_drive: bool
+    listen: list[str]
+    connect: list[str]
+    zenoh_config: str | None
+    prefix: str
+    expected_delay_ms: float
+    peer_timeout_s: float
+    out_dir: Path
+    config: str | None
+    can_log: str | None
+
+
+def build_parser(role: str) -> OneLineArgumentParser:
+    p = OneLineArgumentParser(prog=f"{role}-station", description=f"The {role} station of the teleoperation HIL.")
+    p.add_argument("--config", metavar="FILE", help="scenario TOML; the station takes its own keys")
+    p.add_argument("--rate", type=positive_float, metavar="HZ", help="control rate (default: config or 1000)")
+    p.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds (default: run)")
+    p.add_argument("--can-interface", default="virtual", help="python-can interface (virtual, socketcan, ...)")
+    p.add_argument("--can-channel", help="python-can channel (default: a private virtual channel)")
+    p.add_argument("--node-id", type=positive_int, default=1, help="CANopen node id of the drive (1)")
+    p.add_argument(
+        "--external-drive", action="store_true",
+        help="do not host an emulated drive: talk to the one on the bus (real, or `teleop drive`)",
+    )  # fmt: skip
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to listen on")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to connect to")
+    p.add_argument("--zenoh-config", metavar="FILE", help="Zenoh config file (json5)")
+    p.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"key expression prefix ({DEFAULT_PREFIX})")
+    p.add_argument(
+        "--expected-delay-ms", type=non_negative_float, default=0.0,
+        help="one-way delay on the link, for Zenoh's open/accept timeouts (0)",
+    )  # fmt: skip
+    p.add_argument("--peer-timeout", type=positive_float, default=60.0, metavar="S", help="wait for the peer (60)")
+    p.add_argument("--out", metavar="DIR", default=".", help="directory for the trace and summary (.)")
+    p.add_argument("--can-log", metavar="FILE", help="log the drive's CAN traffic (.asc or .blf)")
+    return p
+
+
+def parse_options(role: str, argv: Sequence[str] | None) -> tuple[StationOptions, argparse.Namespace]:
+    args = build_parser(role).parse_args(argv)
+    try:
+        for e in (*args.listen, *args.connect):
+            check_endpoint(e)
+    except UsageError as exc:
+        build_parser(role).error(str(exc))
+    if args.node_id > 127:
+        build_parser(role).error(f"argument --node-id: must be 1..127, got {args.node_id}")
+    if args.external_drive and args.can_channel is None:
+        build_parser(role).error("--external-drive needs --can-channel")
+    opts = StationOptions(
+        rate_hz=args.rate or 0.0,
+        duration_s=args.duration,
+        can_interface=args.can_interface,
+        can_channel=args.can_channel or f"{role}-drive-{id(args):x}",
+        node_id=args.node_id,
+        emulated_drive=not args.external_drive,
+        listen=args.listen,
+        connect=args.connect,
+        zenoh_config=args.zenoh_config,
+        prefix=args.prefix,
+        expected_delay_ms=args.expected_delay_ms,
+        peer_timeout_s=args.peer_timeout,
+        out_dir=Path(args.out),
+        config=args.config,
+        can_log=args.can_log,
+    )
+    return opts, args
+
+
+def load_role_config(cls: type, path: str | None) -> Any:
+    """The role's config dataclass from a scenario file (its own keys), or the defaults."""
+    try:
+        return load_toml(cls, path, own_keys_only=True) if path else cls()
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+
+
+class DelayStats:
+    """One-way delays (s) of received messages, for p50/p99/max in ms."""
+
+    def __init__(self) -> None:
+        self._values = array("d")
+
+    def add(self, delay_s: float) -> None:
+        self._values.append(delay_s)
+
+    def summary_ms(self) -> dict[str, float | int]:
+        if not self._values:
+            return {"count": 0}
+        v = np.frombuffer(self._values, dtype=np.float64) * 1e3
+        return {
+            "count": int(v.size),
+            "p50": float(np.percentile(v, 50)),
+            "p99": float(np.percentile(v, 99)),
+            "max": float(v.max()),
+            "min": float(v.min()),
+        }
+
+
+def _log(role: str, text: str) -> None:
+    sys.stderr.write(f"{role}-station: {text}\n")
+    sys.stderr.flush()
+
+
+def run_station(opts: StationOptions, role: StationRole) -> int:
+    """Run one station to its end; return the process exit code."""
+    stop = threading.Event()
+    loop_holder: list[CycleLoop] = []
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        stop.set()
+        for lp in loop_holder:
+            lp.stop()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        opts.out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot create --out {opts.out_dir}: {exc.strerror}") from None
+    summary: dict[str, Any] = {"role": role.role, "rate_hz": role.rate_hz, "started_unix_s": time.time()}
+    session = open_session(opts.listen, opts.connect, opts.zenoh_config, opts.expected_delay_ms)
+    link = PeerLink(session, role.role, prefix=opts.prefix)
+    emulated: EmulatedDrive | None = None
+    bus: can.BusABC | None = None
+    client: DriveClient | None = None
+    code = 0
+    try:
+        if opts.emulated_drive:
+            emulated = EmulatedDrive(
+                opts.can_channel, opts.node_id, role.make_axis(), interface=opts.can_interface,
+                nominal_period_s=1.0 / role.rate_hz, log_path=opts.can_log,
+            )  # fmt: skip
+        try:
+            bus = can.Bus(channel=opts.can_channel, interface=opts.can_interface)
+        except (can.CanError, OSError, ValueError) as exc:
+            raise UsageError(f"cannot open CAN bus {opts.can_interface}:{opts.can_channel}: {exc}") from None
+        _log(role.role, f"waiting for the {link.peer} (up to {opts.peer_timeout_s:g} s)")
+        deadline = time.monotonic() + opts.peer_timeout_s
+        while not link.peer_seen and not stop.is_set():
+            if time.monotonic() > deadline:
+                _log(role.role, f"the {link.peer} was not seen within {opts.peer_timeout_s:g} s")
+                code = EXIT_NO_PEER
+                return code
+            stop.wait(0.01)
+        if stop.is_set():
+            return 0
+        client = DriveClient(bus, opts.node_id, role.scaling, cycle_period_s=1.0 / role.rate_hz)
+        try:
+            client.setup()
+        except Exception as exc:  # any failure to enable is reported in one line, not a traceback
+            _log(role.role, f"cannot enable the drive (node {opts.node_id}): {exc}")
+            code = EXIT_DRIVE
+            return code
+        _log(role.role, f"{link.peer} seen, drive enabled, running at {role.rate_hz:g} Hz")
+        summary.update(_run_loop(opts, role, client, link, loop_holder, stop))
+    finally:
+        if client is not None:
+            try:
+                client.shutdown()
+            except Exception as exc:
+                _log(role.role, f"drive shutdown incomplete: {exc}")
+            summary["drive"] = {
+                "missed_feedback": client.missed_feedback,
+                "stale_frames": client.stale_frames,
+                "faults": client.fault_count,
+                "emcy": [f"0x{e.code:04X}" for e in client.emcys],
+            }
+        summary["link"] = {**link.counters(), "peer_lost": link.peer_lost, "peer_appeared": link.peer_appeared}
+        link.close()
+        session.close()
+        if bus is not None:
+            bus.shutdown()
+        if emulated is not None:
+            summary["emulated_drive"] = {
+                "malformed_frames": emulated.node.malformed_frames,
+                "ignored_frames": emulated.node.ignored_frames,
+            }
+            emulated.close()
+        summary["exit_code"] = code
+        (opts.out_dir / f"{role.role}_summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    return code
+
+
+def _run_loop(
+    opts: StationOptions,
+    role: StationRole,
+    client: DriveClient,
+    link: PeerLink,
+    loop_holder: list[CycleLoop],
+    stop: threading.Event,
+) -> dict[str, Any]:
+    writer = TraceWriter(opts.out_dir / f"{role.role}_trace.arrows", [*role.trace_columns, "period_error_us"])
+    trace = TraceQueue(writer)
+    period = 1.0 / role.rate_hz
+
+    def cycle(k: int, deadline_ns: int) -> None:
+        fb = client.sync()
+        torque, row = role.cycle(k * period, fb, link, time.monotonic_ns())
+        client.send_torque(torque)
+        trace.put((*row, loop.late_ns * 1e-3))
+
+    loop = CycleLoop(cycle, role.rate_hz, duration_s=opts.duration_s)
+    loop_holder.append(loop)
+    if stop.is_set():
+        loop.stop()
+    loop_start_unix_s = time.time()
+    try:
+        stats = loop.run()
+    finally:
+        trace.close()
+    return {
+        "loop_start_unix_s": loop_start_unix_s,
+        "loop": stats,
+        "trace_rows": writer.rows_written,
+        "trace_dropped": trace.dropped,
+        **role.summary(),
+    }

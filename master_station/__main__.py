@@ -1,0 +1,3 @@
+from master_station.station import main
+
+raise SystemExit(main())

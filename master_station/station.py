@@ -1,0 +1,89 @@
+"""The master station: the sliding mode impedance controller on the haptic device's drive.
+
+The master's law uses only local signals; the slave's state arrives over Zenoh for the record and
+for the delay measurement. The master reports the loss of the slave (no slave state for
+`slave_timeout_s`, or its liveliness token gone), counts it, and keeps rendering the target
+impedance, which needs no slave data.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from hil import wire
+from hil.can402.client import Feedback
+from hil.cli_errors import UsageError
+from hil.link import PeerLink
+from hil.servo import ServoAxis
+from hil.station import DelayStats, load_role_config, parse_options, run_station
+from master_station.config import MasterStationConfig
+from master_station.controller import MasterController
+from master_station.operator import make_profile
+from master_station.world import DeviceHandWorld
+
+TRACE_COLUMNS = ("t", "x_m", "dx_m", "f_h", "u_m", "s_m", "x_s_rx", "f_e_rx", "rx_delay_ms", "slave_fresh")
+
+
+class MasterRole:
+    role = "master"
+    trace_columns = TRACE_COLUMNS
+
+    def __init__(self, config: MasterStationConfig, slave_timeout_s: float = 0.1) -> None:
+        self.config = config
+        self.rate_hz = config.rate_hz
+        self.scaling = config.master_drive
+        self.controller = MasterController(config.master, 1.0 / config.rate_hz)
+        self.slave_timeout_ns = int(slave_timeout_s * 1e9)
+        self.delays = DelayStats()
+        self.slave_lost_events = 0
+        self._slave_fresh = False
+        self._last_seq = 0
+
+    def make_axis(self) -> ServoAxis:
+        c = self.config
+        world = DeviceHandWorld(c.master_device, c.hand, make_profile(c.operator))
+        return ServoAxis(world, c.master_drive, c.force_noise_std_n, seed=c.seed, max_substep_s=1.0 / c.rate_hz)
+
+    def cycle(self, t_s: float, fb: Feedback, link: PeerLink, now_mono_ns: int) -> tuple[float, Sequence[float]]:
+        cmd = self.controller.step(fb.position_m, fb.velocity_mps, fb.force_n)
+        link.publish(wire.MasterState(t_s, fb.position_m, fb.velocity_mps, fb.force_n, cmd.u_n, cmd.s))
+        rx = link.take()
+        x_s = f_e = delay_ms = float("nan")
+        fresh = False
+        if rx is not None:
+            msg = rx.msg
+            x_s, f_e = msg.x_s, msg.f_e
+            delay_ms = (rx.recv_time_ns - msg.send_time_ns) * 1e-6
+            if msg.seq != self._last_seq:
+                self._last_seq = msg.seq
+                self.delays.add(delay_ms * 1e-3)
+            fresh = now_mono_ns - rx.recv_mono_ns < self.slave_timeout_ns and link.peer_alive
+        if self._slave_fresh and not fresh:
+            self.slave_lost_events += 1
+            sys.stderr.write(f"master-station: slave lost at t = {t_s:.3f} s\n")
+        elif fresh and not self._slave_fresh and self._last_seq:
+            sys.stderr.write(f"master-station: slave data at t = {t_s:.3f} s\n")
+        self._slave_fresh = fresh
+        row = (t_s, fb.position_m, fb.velocity_mps, fb.force_n, cmd.u_n, cmd.s, x_s, f_e, delay_ms, float(fresh))
+        return cmd.u_n, row
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "slave_lost_events": self.slave_lost_events,
+            "measured_delay_slave_to_master_ms": self.delays.summary_ms(),
+        }
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        opts, _args = parse_options("master", argv)
+        config: MasterStationConfig = load_role_config(MasterStationConfig, opts.config)
+        if opts.rate_hz:
+            config = dataclasses.replace(config, rate_hz=opts.rate_hz)
+        return run_station(opts, MasterRole(config))
+    except UsageError as exc:
+        sys.stderr.write(f"master-station: error: {exc}\n")
+        return 2

@@ -1,0 +1,3 @@
+from slave_station.station import main
+
+raise SystemExit(main())

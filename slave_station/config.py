@@ -1,0 +1,42 @@
+"""What the slave station needs to know: its controller, its safe hold, its drive's scaling and, for
+the emulated drive, the robot and the environment. Field names are those of a scenario file."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from hil.plant import Impedance
+from hil.scaling import DriveScaling
+from slave_station.controller import SlaveControllerParams
+from slave_station.safe_hold import SafeHoldParams
+
+
+def paper_robot() -> Impedance:
+    """The paper's slave robot (Table I): 5 kg, 1.5 N s/m."""
+    return Impedance(5.0, 1.5)
+
+
+def paper_environment() -> Impedance:
+    """The paper's environment (Table I): 1 kg, 10 N s/m, 50 N/m."""
+    return Impedance(1.0, 10.0, 50.0)
+
+
+def default_slave_drive() -> DriveScaling:
+    """The slave robot's drive: 50 N rated force (0.05 N per mille), 1 um encoder."""
+    return DriveScaling(rated_force_n=50.0)
+
+
+@dataclass(frozen=True)
+class SlaveStationConfig:
+    rate_hz: float = 1000.0
+    seed: int = 0
+    slave_robot: Impedance = field(default_factory=paper_robot)
+    environment: Impedance = field(default_factory=paper_environment)
+    slave: SlaveControllerParams = field(default_factory=SlaveControllerParams)
+    safe_hold: SafeHoldParams = field(default_factory=SafeHoldParams)
+    slave_drive: DriveScaling = field(default_factory=default_slave_drive)
+    force_noise_std_n: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.rate_hz > 0:
+            raise ValueError(f"rate_hz: must be > 0, got {self.rate_hz}")

@@ -1,0 +1,103 @@
+"""The slave station: the terminal sliding mode controller on the slave robot's drive.
+
+It tracks the newest master state received over Zenoh. A master state older than the watchdog
+timeout (`safe_hold.watchdog_s`), or none at all, puts the slave into its safe hold (damping only,
+blended in and out without a torque step, see `slave_station.safe_hold`); the drive stays enabled.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from hil import wire
+from hil.can402.client import Feedback
+from hil.cli_errors import UsageError
+from hil.link import PeerLink
+from hil.servo import ServoAxis
+from hil.station import DelayStats, load_role_config, parse_options, run_station
+from slave_station.config import SlaveStationConfig
+from slave_station.controller import SlaveController
+from slave_station.safe_hold import SafeHold
+from slave_station.world import RobotEnvironmentWorld
+
+TRACE_COLUMNS = (
+    "t", "x_s", "dx_s", "f_e", "u_s", "u_ctrl", "s_s", "x_m_rx", "dx_m_rx", "f_h_rx", "e_p", "e_f",
+    "rx_age_ms", "rx_delay_ms", "hold_weight",
+)  # fmt: skip
+
+
+class SlaveRole:
+    role = "slave"
+    trace_columns = TRACE_COLUMNS
+
+    def __init__(self, config: SlaveStationConfig) -> None:
+        self.config = config
+        self.rate_hz = config.rate_hz
+        self.scaling = config.slave_drive
+        self.controller = SlaveController(config.slave)
+        self.hold = SafeHold(config.safe_hold, 1.0 / config.rate_hz)
+        self.watchdog_ns = int(config.safe_hold.watchdog_s * 1e9)
+        self.delays = DelayStats()
+        self._last_seq = 0
+        self._last_boot = 0
+        self.first_data_t_s: float | None = None
+
+    def make_axis(self) -> ServoAxis:
+        c = self.config
+        world = RobotEnvironmentWorld(c.slave_robot, c.environment)
+        return ServoAxis(world, c.slave_drive, c.force_noise_std_n, seed=c.seed + 1, max_substep_s=1.0 / c.rate_hz)
+
+    def cycle(self, t_s: float, fb: Feedback, link: PeerLink, now_mono_ns: int) -> tuple[float, Sequence[float]]:
+        rx = link.take()
+        x_m = v_m = f_h = 0.0
+        age_ms = delay_ms = float("nan")
+        fresh = False
+        echo = (0, 0, 0)
+        if rx is not None:
+            msg = rx.msg
+            x_m, v_m, f_h = msg.x_m, msg.dx_m, msg.f_h
+            age_ns = now_mono_ns - rx.recv_mono_ns
+            age_ms = age_ns * 1e-6
+            delay_ms = (rx.recv_time_ns - msg.send_time_ns) * 1e-6
+            fresh = age_ns < self.watchdog_ns
+            if (msg.boot_id, msg.seq) != (self._last_boot, self._last_seq):
+                self._last_boot, self._last_seq = msg.boot_id, msg.seq
+                self.delays.add(delay_ms * 1e-3)
+            echo = (msg.seq, msg.send_time_ns, rx.recv_time_ns)
+            if fresh and self.first_data_t_s is None:
+                self.first_data_t_s = t_s
+        x_s, v_s, f_e = fb.position_m, fb.velocity_mps, fb.force_n
+        cmd = self.controller.step(x_s, v_s, f_e, x_m, v_m, f_h)
+        was_holding = self.hold.holding
+        u = self.hold.torque(cmd.u_n, v_s, fresh)
+        if self.hold.holding != was_holding and self.first_data_t_s is not None:
+            state = "safe hold (master data missing)" if self.hold.holding else "tracking (master data back)"
+            sys.stderr.write(f"slave-station: {state} at t = {t_s:.3f} s\n")
+        link.publish(wire.SlaveState(t_s, x_s, v_s, f_e, u, cmd.s, *echo))
+        row = (
+            t_s, x_s, v_s, f_e, u, cmd.u_n, cmd.s, x_m, v_m, f_h, x_m - x_s, f_h - f_e,
+            age_ms, delay_ms, self.hold.weight,
+        )  # fmt: skip
+        return u, row
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "watchdog_events": self.hold.events,
+            "first_master_data_t_s": self.first_data_t_s,
+            "measured_delay_master_to_slave_ms": self.delays.summary_ms(),
+        }
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        opts, _args = parse_options("slave", argv)
+        config: SlaveStationConfig = load_role_config(SlaveStationConfig, opts.config)
+        if opts.rate_hz:
+            config = dataclasses.replace(config, rate_hz=opts.rate_hz)
+        return run_station(opts, SlaveRole(config))
+    except UsageError as exc:
+        sys.stderr.write(f"slave-station: error: {exc}\n")
+        return 2

@@ -1,0 +1,217 @@
+"""`teleop demo`: the product's main job on one host.
+
+Starts three processes: the netem proxy (the delay T in each direction), the slave station
+(listening) and the master station (connecting through the proxy), each with its emulated drive on
+a virtual CAN bus; runs the paper's scenario for --duration; then writes the run directory: each
+station's full-rate trace and summary, netem's statistics, `metrics.json` and the figures.
+
+Ctrl-C (SIGINT) or SIGTERM stops all three processes cleanly and still writes what was recorded. A
+process that fails to start is reported in one line and the others are stopped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from hil.cli_errors import UsageError, positive_float
+from hil.config import to_toml
+from teleop.hil_metrics import hil_metrics
+from teleop.rundir import new_run_dir, summary_table, write_json
+from teleop.scenario import Scenario
+from teleop.simulate_cmd import add_scenario_arguments, scenario_from_args
+
+EXTRA_SUMMARY = (
+    ("measured_delay_ms", "measured delay p50/p99/max (ms)"),
+    ("loop.master", "master loop p50/p99 (us), overruns"),
+    ("loop.slave", "slave loop p50/p99 (us), overruns"),
+)
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("demo", help="run netem, the slave and the master stations as processes on this host")
+    add_scenario_arguments(p)
+    p.add_argument("--out", metavar="DIR", help="run directory (default: a new one under runs/)")
+    p.add_argument("--start-timeout", type=positive_float, default=None, metavar="S",
+                   help="how long the stations may take to find each other (default: 20 s + 4 T)")  # fmt: skip
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.set_defaults(run=run)
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that is free now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Processes:
+    """The demo's child processes; stopping them is idempotent and never leaves one behind."""
+
+    def __init__(self, run_dir: Path) -> None:
+        self.run_dir = run_dir
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, argv: list[str]) -> subprocess.Popen:
+        log = (self.run_dir / f"{name}.log").open("w")
+        proc = subprocess.Popen(
+            argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            start_new_session=True,  # Ctrl-C reaches the demo only; it stops the children in order
+        )  # fmt: skip
+        self.procs[name] = proc
+        return proc
+
+    def failed(self) -> str | None:
+        """Name of a child that has exited with an error, if any."""
+        for name, p in self.procs.items():
+            code = p.poll()
+            if code not in (None, 0):
+                return name
+        return None
+
+    def stop(self, names: list[str], timeout_s: float = 10.0) -> None:
+        """SIGTERM the named children (in order), wait, then SIGKILL what is left."""
+        for name in names:
+            p = self.procs.get(name)
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + timeout_s
+        for name in names:
+            p = self.procs.get(name)
+            if p is None:
+                continue
+            try:
+                p.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+    def last_line(self, name: str) -> str:
+        lines = (self.run_dir / f"{name}.log").read_text(errors="replace").strip().splitlines()
+        return lines[-1] if lines else "(no output)"
+
+
+def _wait_ready(path: Path, procs: Processes, name: str, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not path.exists():
+        if procs.failed() == name:
+            raise RuntimeError(f"{name} failed to start: {procs.last_line(name)}")
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"{name} not ready after {timeout_s:g} s")
+        time.sleep(0.02)
+
+
+class _Interrupted(Exception):
+    pass
+
+
+def run(args: argparse.Namespace) -> int:
+    sc = scenario_from_args(args)
+    if sc.paper:
+        raise UsageError("--paper is the offline engine's idealised timing; the demo runs in real time")
+    try:
+        run_dir = new_run_dir(args.out, "demo")
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    (run_dir / "scenario.toml").write_text(to_toml(sc))
+    start_timeout = args.start_timeout or 20.0 + 4 * sc.delay_ms * 1e-3
+    status = run_processes(sc, run_dir, start_timeout)
+    metrics = hil_metrics(sc, run_dir, interrupted=status != "completed")
+    write_json(run_dir / "metrics.json", metrics)
+    if not args.no_plots:
+        from teleop.hil_metrics import hil_figures
+
+        hil_figures(run_dir, sc)
+    print(f"teleop demo: {status} -> {run_dir}")
+    print(summary_table(metrics))
+    for key, label in EXTRA_SUMMARY:
+        value = metrics
+        for part in key.split("."):
+            value = value.get(part, {}) if isinstance(value, dict) else {}
+        if key == "measured_delay_ms" and value:
+            print(f"  {label:<28} {value['p50']:.3f} / {value['p99']:.3f} / {value['max']:.3f}")
+        elif value:
+            print(
+                f"  {label:<28} {value['period_error_p50_us']:.0f} / {value['period_error_p99_us']:.0f}, "
+                f"{value['overruns']} of {value['cycles']}"
+            )
+    return 0 if status == "completed" else 1 if status.startswith("failed") else 130
+
+
+def run_processes(sc: Scenario, run_dir: Path, start_timeout_s: float) -> str:
+    """Run netem, slave and master; return "completed", "interrupted" or "failed: <reason>"."""
+    procs = Processes(run_dir)
+    slave_port, proxy_port = free_port(), free_port()
+    prefix = f"teleop/{run_dir.name}".replace(" ", "_")
+    py = sys.executable
+    delay_s = sc.delay_ms * 1e-3
+    common = [
+        "--config", str(run_dir / "scenario.toml"), "--out", str(run_dir), "--prefix", prefix,
+        "--expected-delay-ms", f"{sc.delay_ms}", "--peer-timeout", f"{start_timeout_s}",
+    ]  # fmt: skip
+
+    def interrupt(signum: int, _frame: Any) -> None:
+        raise _Interrupted
+
+    old = {s: signal.signal(s, interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
+    status = "completed"
+    try:
+        procs.start("netem", [
+            py, "-m", "netem", "proxy", "--listen", f"tcp/127.0.0.1:{proxy_port}",
+            "--upstream", f"tcp/127.0.0.1:{slave_port}", "--delay-ms", f"{sc.delay_ms}",
+            "--ready-file", str(run_dir / "netem.ready"), "--stats-json", str(run_dir / "netem_stats.json"),
+        ])  # fmt: skip
+        _wait_ready(run_dir / "netem.ready", procs, "netem", 15.0)
+        procs.start("slave", [
+            py, "-m", "slave_station", "--listen", f"tcp/127.0.0.1:{slave_port}",
+            "--duration", f"{sc.duration_s + delay_s + 0.5}", *common,
+        ])  # fmt: skip
+        procs.start("master", [
+            py, "-m", "master_station", "--connect", f"tcp/127.0.0.1:{proxy_port}",
+            "--duration", f"{sc.duration_s}", *common,
+        ])  # fmt: skip
+        status = _watch(procs, sc, start_timeout_s)
+    except _Interrupted:
+        status = "interrupted"
+    except RuntimeError as exc:
+        status = f"failed: {exc}"
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        # master first (its last states still reach the slave), then the slave, then netem
+        procs.stop(["master", "slave", "netem"])
+        if sys.stdout.isatty():
+            sys.stdout.write("\n")
+    if status.startswith("failed"):
+        sys.stderr.write(f"teleop demo: {status}\n")
+    return status
+
+
+def _watch(procs: Processes, sc: Scenario, start_timeout_s: float) -> str:
+    """Show progress until the master has finished and the slave after it; detect failures."""
+    t0 = time.monotonic()
+    total = sc.duration_s + sc.delay_ms * 1e-3 + 0.5
+    limit = start_timeout_s + total + 30.0
+    tty = sys.stdout.isatty()
+    last_print = 0.0
+    while True:
+        failed = procs.failed()
+        if failed is not None:
+            raise RuntimeError(f"{failed} station exited: {procs.last_line(failed)}")
+        if all(p.poll() is not None for n, p in procs.procs.items() if n != "netem"):
+            return "completed"
+        elapsed = time.monotonic() - t0
+        if elapsed > limit:
+            raise RuntimeError(f"the stations did not finish within {limit:.0f} s")
+        if elapsed - last_print >= (0.5 if tty else 5.0):
+            last_print = elapsed
+            line = f"teleop demo: {elapsed:5.1f} s elapsed, run of {sc.duration_s:g} s at T = {sc.delay_ms:g} ms"
+            sys.stdout.write(("\r" + line) if tty else (line + "\n"))
+            sys.stdout.flush()
+        time.sleep(0.1)

@@ -1,0 +1,126 @@
+"""metrics.json and figures of a real-time run, from the stations' traces and summaries.
+
+Tracking and transparency come from the slave's trace: e_p = x_m(t - T_actual) - x_s and
+e_f = f_h(t - T_actual) - f_e, with the master state the slave actually used, measured from the
+slave's first fresh master data + warmup until the end of the master's data. Control effort and
+chattering come from each station's own trace. Delays are the one-way delays the receivers measured
+(receive time minus the sender's send time: exact on one host, clock offset included across hosts).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hil.metrics import effort_metrics, instability, tracking_metrics
+from hil.record import read_trace
+from teleop.plots import run_figures
+from teleop.scenario import Scenario
+
+LOOP_KEYS = ("rate_hz", "period_error_p50_us", "period_error_p99_us", "overruns", "cpu_percent", "cycles")
+
+
+def _load(run_dir: Path, role: str) -> tuple[dict[str, np.ndarray] | None, dict[str, Any]]:
+    trace_path = run_dir / f"{role}_trace.arrows"
+    summary_path = run_dir / f"{role}_summary.json"
+    trace = read_trace(trace_path) if trace_path.exists() and trace_path.stat().st_size else None
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    return trace, summary
+
+
+def _tracking_window(slave: dict[str, np.ndarray], warmup_s: float) -> tuple[float, float]:
+    fresh = slave["rx_age_ms"] < 1e3 * 0.05
+    fresh &= np.isfinite(slave["rx_age_ms"])
+    if not fresh.any():
+        return math.inf, math.inf
+    t = slave["t"]
+    return float(t[fresh][0] + warmup_s), float(t[fresh][-1])
+
+
+def hil_metrics(sc: Scenario, run_dir: Path, interrupted: bool = False) -> dict[str, Any]:
+    """The run's metrics (the offline engine's keys plus delays, loop figures and counters)."""
+    master, ms = _load(run_dir, "master")
+    slave, ss = _load(run_dir, "slave")
+    m: dict[str, Any] = {
+        "delay_ms": sc.delay_ms,
+        "duration_s": sc.duration_s,
+        "control_rate_hz": sc.rate_hz,
+        "warmup_s": sc.warmup_s,
+        "timing": "real-time",
+        "seed": sc.seed,
+        "interrupted": interrupted,
+    }
+    reason = None
+    if slave is None or master is None:
+        reason = "no trace from the " + ("slave" if slave is None else "master")
+    else:
+        start, end = _tracking_window(slave, sc.warmup_s)
+        window = (slave["t"] >= start) & (slave["t"] <= end)
+        m.update(tracking_metrics(slave["t"][window], slave["e_p"][window], slave["e_f"][window], start))
+        m["tracking_window_s"] = [start, end]
+        m.update(effort_metrics("master", master["u_m"], sc.rate_hz))
+        m.update(effort_metrics("slave", slave["u_s"], sc.rate_hz))
+        reason = instability({"x_m": master["x_m"], "x_s": slave["x_s"], "u_s": slave["u_s"], "u_m": master["u_m"]})
+        if reason is None and not window.any():
+            reason = "no fresh master data reached the slave"
+    m["measured_delay_ms"] = _delay(ss.get("measured_delay_master_to_slave_ms"))
+    m["measured_delay_slave_to_master_ms"] = _delay(ms.get("measured_delay_slave_to_master_ms"))
+    m["loop"] = {role: {k: s["loop"].get(k) for k in LOOP_KEYS} for role, s in (("master", ms), ("slave", ss))
+                 if "loop" in s}  # fmt: skip
+    link_s, link_m = ss.get("link", {}), ms.get("link", {})
+    m["counters"] = {
+        "slave_watchdog_events": ss.get("watchdog_events"),
+        "master_slave_lost_events": ms.get("slave_lost_events"),
+        "slave_rx_dropped": link_s.get("dropped_total"),
+        "master_rx_dropped": link_m.get("dropped_total"),
+        "slave_rx_accepted": link_s.get("accepted"),
+        "master_rx_accepted": link_m.get("accepted"),
+        "slave_missed_feedback": ss.get("drive", {}).get("missed_feedback"),
+        "master_missed_feedback": ms.get("drive", {}).get("missed_feedback"),
+        "slave_drive_faults": ss.get("drive", {}).get("faults"),
+        "master_drive_faults": ms.get("drive", {}).get("faults"),
+        "slave_trace_dropped": ss.get("trace_dropped"),
+        "master_trace_dropped": ms.get("trace_dropped"),
+    }
+    netem = run_dir / "netem_stats.json"
+    if netem.exists():
+        m["netem"] = json.loads(netem.read_text())
+    m["stable"] = reason is None and all(
+        math.isfinite(m.get(k, math.nan)) for k in ("position_error_rms_m", "force_error_rms_n")
+    )
+    if not m["stable"]:
+        m["unstable_reason"] = reason or "non-finite metric"
+    return m
+
+
+def _delay(d: dict[str, Any] | None) -> dict[str, float]:
+    if not d or not d.get("count"):
+        return {}
+    return {k: d[k] for k in ("p50", "p99", "max", "count")}
+
+
+def hil_figures(run_dir: Path, sc: Scenario) -> None:
+    """The paper's figures from a real-time run: the master's trace is put on the slave's time axis."""
+    master, ms = _load(run_dir, "master")
+    slave, ss = _load(run_dir, "slave")
+    if master is None or slave is None or master["t"].size < 2:
+        return
+    offset = ms.get("loop_start_unix_s", 0.0) - ss.get("loop_start_unix_s", 0.0)
+    t = slave["t"]
+    tm = master["t"] + offset
+    combined = {
+        "t": t,
+        "x_m": np.interp(t, tm, master["x_m"], left=np.nan, right=np.nan),
+        "f_h": np.interp(t, tm, master["f_h"], left=np.nan, right=np.nan),
+        "u_m": np.interp(t, tm, master["u_m"], left=np.nan, right=np.nan),
+        "x_s": slave["x_s"],
+        "f_e": slave["f_e"],
+        "u_s": slave["u_s"],
+        "e_p": slave["e_p"],
+        "e_f": slave["e_f"],
+    }
+    run_figures(combined, run_dir, f"real time, T = {sc.delay_ms:g} ms, {sc.rate_hz:g} Hz")
