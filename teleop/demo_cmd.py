@@ -22,7 +22,7 @@ from typing import Any
 
 from hil.cli_errors import UsageError, positive_float
 from hil.config import to_toml
-from teleop.hil_metrics import hil_metrics
+from teleop.hil_metrics import hil_figures, hil_metrics
 from teleop.rundir import new_run_dir, summary_table, write_json
 from teleop.scenario import Scenario
 from teleop.simulate_cmd import add_scenario_arguments, scenario_from_args
@@ -124,10 +124,7 @@ def run(args: argparse.Namespace) -> int:
     status = run_processes(sc, run_dir, start_timeout)
     metrics = hil_metrics(sc, run_dir, interrupted=status != "completed")
     write_json(run_dir / "metrics.json", metrics)
-    if not args.no_plots:
-        from teleop.hil_metrics import hil_figures
-
-        hil_figures(run_dir, sc)
+    hil_figures(run_dir, sc, plots=not args.no_plots)
     print(f"teleop demo: {status} -> {run_dir}")
     print(summary_table(metrics))
     for key, label in EXTRA_SUMMARY:

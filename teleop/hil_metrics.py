@@ -19,6 +19,7 @@ import numpy as np
 from hil.metrics import effort_metrics, instability, tracking_metrics
 from hil.record import read_trace
 from teleop.plots import run_figures
+from teleop.recording import write_recording
 from teleop.scenario import Scenario
 
 LOOP_KEYS = ("rate_hz", "period_error_p50_us", "period_error_p99_us", "overruns", "cpu_percent", "cycles")
@@ -103,8 +104,9 @@ def _delay(d: dict[str, Any] | None) -> dict[str, float]:
     return {k: d[k] for k in ("p50", "p99", "max", "count")}
 
 
-def hil_figures(run_dir: Path, sc: Scenario) -> None:
-    """The paper's figures from a real-time run: the master's trace is put on the slave's time axis."""
+def hil_figures(run_dir: Path, sc: Scenario, plots: bool = True) -> None:
+    """The paper's figures and the Rerun recording of a real-time run, on the slave's time axis
+    (the master's trace is shifted by the difference of the loops' start times)."""
     master, ms = _load(run_dir, "master")
     slave, ss = _load(run_dir, "slave")
     if master is None or slave is None or master["t"].size < 2:
@@ -112,6 +114,12 @@ def hil_figures(run_dir: Path, sc: Scenario) -> None:
     offset = ms.get("loop_start_unix_s", 0.0) - ss.get("loop_start_unix_s", 0.0)
     t = slave["t"]
     tm = master["t"] + offset
+    series = {f"/master/{k}": (tm, master[k]) for k in ("x_m", "f_h", "u_m", "rx_delay_ms", "period_error_us")}
+    series.update({f"/slave/{k}": (t, slave[k]) for k in ("x_s", "f_e", "u_s", "rx_delay_ms", "period_error_us")})
+    series.update({f"/errors/{k}": (t, slave[k]) for k in ("e_p", "e_f")})
+    write_recording(run_dir / "recording.rrd", run_dir.name, series)
+    if not plots:
+        return
     combined = {
         "t": t,
         "x_m": np.interp(t, tm, master["x_m"], left=np.nan, right=np.nan),

@@ -1,0 +1,48 @@
+"""Rerun recordings of runs: both stations in one recording, laid out like the paper's figures.
+
+Entities: /master/{x_m,f_h,u_m,rx_delay_ms,period_error_us}, /slave/{x_s,f_e,u_s,rx_delay_ms,
+period_error_us}, /errors/{e_p,e_f}, all scalars on the `time` timeline (s). Full-rate data is
+sent in column batches (`send_columns`). The blueprint groups them as Figs. 2-5 of the paper plus the
+measured delay and the loops' period error.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+APPLICATION_ID = "teleop-hil"
+
+PANELS = (
+    ("Positions (m)", ["/master/x_m", "/slave/x_s"]),
+    ("Forces (N)", ["/master/f_h", "/slave/f_e"]),
+    ("Errors e_p (m), e_f (N)", ["/errors/e_p", "/errors/e_f"]),
+    ("Control u_m, u_s (N)", ["/master/u_m", "/slave/u_s"]),
+    ("Measured one-way delay (ms)", ["/master/rx_delay_ms", "/slave/rx_delay_ms"]),
+    ("Loop period error (us)", ["/master/period_error_us", "/slave/period_error_us"]),
+)
+
+
+def blueprint() -> rrb.Blueprint:
+    views = [rrb.TimeSeriesView(name=name, contents=contents) for name, contents in PANELS]
+    return rrb.Blueprint(rrb.Grid(*views, grid_columns=2), collapse_panels=True)
+
+
+def write_recording(path: Path, recording_id: str, series: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
+    """Write `series` {entity path: (t_s, values)} as one recording with the paper's blueprint."""
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+    rec.save(str(path), default_blueprint=blueprint())
+    for entity, (t, values) in series.items():
+        keep = np.isfinite(values) & np.isfinite(t)
+        if not keep.any():
+            continue
+        rec.send_columns(
+            entity,
+            indexes=[rr.TimeColumn("time", duration=t[keep])],
+            columns=rr.Scalars.columns(scalars=values[keep]),
+        )
+    rec.flush()
+    rec.disconnect()
