@@ -89,7 +89,8 @@ class DriveClient:
     drive_heartbeat_s: the drive's producer time (0x1017); rpdo_deadline_s: RPDO1 deadline (0x1400
     sub5); abort_option: 0x6007; feedback_timeout_s: how long sync() waits for the TPDOs;
     force_field: the object carrying the force sensor (in counts of scaling.force_resolution_n);
-    on_emcy: called for each EMCY, in the thread that called the client.
+    on_emcy: called for each EMCY, in the thread that called the client. Setting
+    produce_heartbeat False silences this client's heartbeat (to rehearse a lost station).
     """
 
     def __init__(
@@ -129,6 +130,7 @@ class DriveClient:
         self.state_timeout_s = state_timeout_s
         self.on_emcy = on_emcy
         self._heartbeat_every = max(1, round(heartbeat_period_s / cycle_period_s))
+        self.produce_heartbeat = True
         self.rpdo1 = PdoLayout(RPDO1)
         self.tpdo1 = PdoLayout(TPDO1)
         self.tpdo2 = PdoLayout((TPDO2_VELOCITY, force_field))
@@ -312,7 +314,7 @@ class DriveClient:
                 self.stale_frames += 1
             self._dispatch(msg)
         self._got.clear()
-        if self.cycle % self._heartbeat_every == 0:
+        if self.produce_heartbeat and self.cycle % self._heartbeat_every == 0:
             self._send(self._heartbeat_msg)
         self._send(self._sync_msg)
         complete = self._wait(lambda: len(self._got) == 2, self.feedback_timeout_s)
@@ -358,4 +360,3 @@ class DriveClient:
         self.nmt(NmtCommand.ENTER_PRE_OPERATIONAL)
         if self.state != State402.SWITCH_ON_DISABLED:
             raise DriveError(f"node {self.node_id} did not reach switch on disabled")
-

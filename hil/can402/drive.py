@@ -136,6 +136,7 @@ class Cia402Drive:
         self.sdo = SdoServer(self._sdo_read, self._sdo_write, self._count_malformed)
         self._t0 = time.monotonic()
         self._logical_s = 0.0
+        self._syncs_counted = 0
         self._seen_sync = False
         self._physics_s: float | None = None
         self._fault_since_s = 0.0
@@ -336,7 +337,8 @@ class Cia402Drive:
         v = self.od.values
         v[SYNCS] = (int(v[SYNCS]) + 1) & 0xFFFFFFFF
         if self.deterministic and self._seen_sync:
-            self._logical_s += self.nominal_period_s
+            self._syncs_counted += 1
+            self._logical_s = self._syncs_counted * self.nominal_period_s
         self._seen_sync = True
         now = self.now()
         self._settle(now)
@@ -577,4 +579,3 @@ class Cia402Drive:
                 raise SdoAbort(SdoAbortCode.UNSUPPORTED_ACCESS)  # set sub0 to 0 first
             if value:
                 pdo.mapped_field(self.od, value, receive)
-

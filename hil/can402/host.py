@@ -37,9 +37,7 @@ class DriveHost:
     send_timeout_s: how long a send may block (s) before the frame is dropped and counted.
     """
 
-    def __init__(
-        self, bus: can.BusABC, loggers: Sequence[can.Listener] = (), send_timeout_s: float = 0.05
-    ) -> None:
+    def __init__(self, bus: can.BusABC, loggers: Sequence[can.Listener] = (), send_timeout_s: float = 0.05) -> None:
         self.bus = bus
         self.loggers = list(loggers)
         self.send_timeout_s = send_timeout_s
@@ -49,7 +47,7 @@ class DriveHost:
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._timer: threading.Thread | None = None
-        self._notifier = can.Notifier(bus, [_Dispatch(self)], timeout=0.1)
+        self._notifier = can.Notifier(bus, [_Dispatch(self)], timeout=0.02)
 
     def add_drive(
         self,
@@ -132,9 +130,7 @@ class EmulatedDrive:
             self.bus, self._owns_bus = can.Bus(channel=bus_or_channel, interface=interface), True
         loggers = [can.Logger(str(log_path))] if log_path is not None else []
         self.host = DriveHost(self.bus, loggers)
-        self.node = self.host.add_drive(
-            node_id, axis, deterministic=deterministic, nominal_period_s=nominal_period_s
-        )
+        self.node = self.host.add_drive(node_id, axis, deterministic=deterministic, nominal_period_s=nominal_period_s)
         self.axis = axis
 
     @property

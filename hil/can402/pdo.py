@@ -55,9 +55,7 @@ def mapped_field(od: ObjectDictionary, mapping: int, receive: bool) -> Field:
 def layout(od: ObjectDictionary, map_index: int, receive: bool) -> PdoLayout:
     """The layout currently configured in mapping record map_index (0x1600+ or 0x1A00+)."""
     count = int(od.values[(map_index, 0)])
-    fields = tuple(
-        mapped_field(od, int(od.values[(map_index, sub)]), receive) for sub in range(1, count + 1)
-    )
+    fields = tuple(mapped_field(od, int(od.values[(map_index, sub)]), receive) for sub in range(1, count + 1))
     return PdoLayout(fields)
 
 
