@@ -1,8 +1,10 @@
 """A station's Zenoh link to its peer: publish own state, receive and validate the peer's.
 
 Keys (see docs/wire.md): the station publishes `<prefix>/<role>/state` and `<prefix>/<role>/status`
-and declares the liveliness token `<prefix>/<role>/alive`; it subscribes to the same keys of
-its peer. State publishers are express, priority REAL_TIME, congestion control DROP.
+and declares the liveliness token `<prefix>/<role>/alive/<boot_id>`; it subscribes to the same
+keys of its peer (all of the peer's tokens: a restarted peer's new token can appear before the
+killed one's expires, so the peer is alive while any of its tokens is). State publishers are
+express, priority REAL_TIME, congestion control DROP.
 
 Every received payload goes through `Inbox.deliver`: strict wire decoding, then the sequence
 rule per sender incarnation (boot_id): within one boot_id, seq must increase (else `old_seq` /
@@ -149,6 +151,7 @@ class PeerLink:
         self.state_inbox = Inbox(peer_type)
         self.status_inbox = Inbox(wire.MSG_STATUS)
         self.peer_alive = False
+        self._peer_tokens: set[str] = set()
         self.peer_appeared = 0  # liveliness token of the peer appeared (events)
         self.peer_lost = 0  # ... and disappeared
         self.matched = False  # some subscriber matches our state publisher (peer or a relay)
@@ -175,7 +178,7 @@ class PeerLink:
             sub = session.declare_subscriber(key, _on_sample(push))
             self._closers.append(sub.undeclare)
         liveliness = session.liveliness()
-        self._token = liveliness.declare_token(wire.alive_key(prefix, role))
+        self._token = liveliness.declare_token(wire.alive_key(prefix, role, self.boot_id))
         self._closers.append(self._token.undeclare)
         alive_sub = liveliness.declare_subscriber(
             wire.alive_key(self.peer_prefix, self.peer), self._on_alive, history=True
@@ -227,13 +230,18 @@ class PeerLink:
         self.matched = status.matching
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
         if sample.kind == zenoh.SampleKind.PUT:
-            if not self.peer_alive:
-                self.peer_alive = True
+            self._peer_tokens.add(key)
+        else:
+            self._peer_tokens.discard(key)
+        alive = bool(self._peer_tokens)
+        if alive != self.peer_alive:
+            self.peer_alive = alive
+            if alive:
                 self.peer_appeared += 1
-        elif self.peer_alive:
-            self.peer_alive = False
-            self.peer_lost += 1
+            else:
+                self.peer_lost += 1
 
     def __enter__(self) -> PeerLink:
         return self

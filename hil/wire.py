@@ -10,8 +10,8 @@ layout depends on the message type. Header (offset, type, field):
     8  u64  seq            1, 2, 3, ... per sender incarnation (0 means "none")
    16  i64  send_time_ns   sender's time.time_ns() when the message was published
 
-Key expressions: `<prefix>/<role>/state`, `<prefix>/<role>/status`, `<prefix>/<role>/alive`
-(liveliness token) with role `master` or `slave` and prefix e.g. `teleop/<run-id>`.
+Key expressions: `<prefix>/<role>/state`, `<prefix>/<role>/status`, and the liveliness token
+`<prefix>/<role>/alive/<boot_id as 8 hex digits>`, with role `master` or `slave` and prefix e.g. `teleop/<run-id>`.
 
 Decoding is strict: a wrong size, magic, version or type, or a non-finite float raises WireError
 with a `reason` (a `Reason` member). Header fields are keyword-only with default 0 in the message
@@ -190,9 +190,10 @@ def status_key(prefix: str, role: str) -> str:
     return f"{_check_prefix(prefix)}/{_check_role(role)}/status"
 
 
-def alive_key(prefix: str, role: str) -> str:
-    """Key expression of a station's liveliness token."""
-    return f"{_check_prefix(prefix)}/{_check_role(role)}/alive"
+def alive_key(prefix: str, role: str, boot_id: int | None = None) -> str:
+    """Liveliness token key of one station incarnation, or (boot_id None) the `*` watching all of them."""
+    suffix = "*" if boot_id is None else f"{boot_id:08x}"
+    return f"{_check_prefix(prefix)}/{_check_role(role)}/alive/{suffix}"
 
 
 def _check_role(role: str) -> str:

@@ -217,7 +217,7 @@ def test_peer_prefix_reads_a_relayed_namespace() -> None:
     try:
         with PeerLink(a, "slave", prefix="teleop/s", peer_prefix="teleop/relayed") as slave:
             relay = b.declare_publisher(wire.state_key("teleop/relayed", "master"))
-            token = b.liveliness().declare_token(wire.alive_key("teleop/relayed", "master"))
+            token = b.liveliness().declare_token(wire.alive_key("teleop/relayed", "master", 5))
             assert wait_for(lambda: slave.peer_alive and relay.matching_status.matching)
             relay.put(wire.encode(master_state(3), boot_id=5, seq=1, send_time_ns=time.time_ns()))
             assert wait_for(lambda: slave.take() is not None)
@@ -226,3 +226,24 @@ def test_peer_prefix_reads_a_relayed_namespace() -> None:
     finally:
         b.close()
         a.close()
+
+
+def test_peer_alive_while_any_of_its_tokens_is(pair: Pair) -> None:
+    """A restarted peer's token may appear before the old one's is gone: no false loss."""
+    slave = pair.slave
+    pair.stop_master()
+    assert wait_for(lambda: not slave.peer_alive)
+    other = open_session(connect=[pair.endpoint])
+    try:
+        old = other.liveliness().declare_token(wire.alive_key(PREFIX, "master", 1))
+        assert wait_for(lambda: slave.peer_alive)
+        new = other.liveliness().declare_token(wire.alive_key(PREFIX, "master", 2))
+        time.sleep(0.1)
+        old.undeclare()
+        time.sleep(0.2)
+        assert slave.peer_alive and slave.peer_lost == 1
+        new.undeclare()
+        assert wait_for(lambda: not slave.peer_alive)
+        assert slave.peer_lost == 2 and slave.peer_appeared == 2
+    finally:
+        other.close()

@@ -108,7 +108,8 @@ def test_echo_delays() -> None:
 def test_key_expressions() -> None:
     assert wire.state_key("teleop/run1", "master") == "teleop/run1/master/state"
     assert wire.status_key("teleop/run1", "slave") == "teleop/run1/slave/status"
-    assert wire.alive_key(wire.DEFAULT_PREFIX, "slave") == "teleop/default/slave/alive"
+    assert wire.alive_key(wire.DEFAULT_PREFIX, "slave") == "teleop/default/slave/alive/*"
+    assert wire.alive_key("teleop/r", "master", 0xAB) == "teleop/r/master/alive/000000ab"
     for bad in ("", "teleop/", "teleop/*", "a//b", "x/$y"):
         with pytest.raises(ValueError):
             wire.state_key(bad, "master")
