@@ -30,7 +30,18 @@ INTERFACE = os.environ.get("CAN402_TEST_INTERFACE", "virtual")
 REPO = Path(__file__).resolve().parents[3]
 _channels = itertools.count()
 
-virtual_only = pytest.mark.skipif(INTERFACE != "virtual", reason="needs the drive in this process")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "virtual_only: needs the drive in the test's process")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    if INTERFACE != "virtual":
+        skip = pytest.mark.skip(reason=f"needs the drive in this process (interface {INTERFACE})")
+        for item in items:
+            if "virtual_only" in item.keywords:
+                item.add_marker(skip)
 
 
 @dataclass
