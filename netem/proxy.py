@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import selectors
 import socket
+import struct
 import sys
 import threading
 import time
@@ -27,6 +28,11 @@ from netem.stats import Window
 
 _CHUNK = 65536
 _POLL_S = 0.2
+# Kernel receive timestamps (Linux): the hold starts when the data reached the socket, not when the
+# reader thread woke up. SO_TIMESTAMPING with software RX stamps works for TCP and UDP.
+_SO_TIMESTAMPING = 37
+_SOF_RX_SOFTWARE = (1 << 3) | (1 << 4)
+_ANC_BYTES = 128
 
 
 @dataclass(frozen=True)
@@ -57,6 +63,27 @@ def parse_endpoint(text: str) -> Endpoint:
     except (socket.gaierror, UnicodeError) as exc:
         raise UsageError(f"endpoint {text!r}: cannot resolve {host!r}: {exc}") from None
     return Endpoint(proto, addr[0], int(port), family)
+
+
+def enable_rx_timestamps(sock: socket.socket) -> None:
+    """Ask the kernel to stamp received data (ignored where unsupported)."""
+    with contextlib.suppress(OSError):
+        sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPING, _SOF_RX_SOFTWARE)
+
+
+def recv_stamped(sock: socket.socket) -> tuple[bytes, Any, int]:
+    """recvmsg: (data, sender address, arrival time on time.monotonic_ns()); b"" at end of stream.
+
+    Arrival is the kernel's software RX stamp converted from CLOCK_REALTIME, or now if there is none.
+    """
+    data, ancillary, _, addr = sock.recvmsg(_CHUNK, _ANC_BYTES)
+    mono_now = time.monotonic_ns()
+    for level, kind, blob in ancillary:
+        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPING and len(blob) >= 16:
+            sec, nsec = struct.unpack_from("qq", blob)
+            if sec:
+                return data, addr, min(mono_now, sec * 1_000_000_000 + nsec - time.time_ns() + mono_now)
+    return data, addr, mono_now
 
 
 class Direction:
@@ -130,6 +157,7 @@ class _TcpConnection:
         self._lock = threading.Lock()
         for s in self.socks:
             s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            enable_rx_timestamps(s)
         for src, dst, d in ((client, upstream, up), (upstream, client, down)):
             threading.Thread(target=self._pump, args=(src, dst, d), name=f"netem-tcp-{d.name}", daemon=True).start()
 
@@ -138,10 +166,9 @@ class _TcpConnection:
         last_ns = 0
         while True:
             try:
-                data = src.recv(_CHUNK)
+                data, _, now = recv_stamped(src)
             except OSError:
-                data = b""
-            now = time.monotonic_ns()
+                data, now = b"", time.monotonic_ns()
             release_ns = max(d.link.plan(now, reliable=True)[0], last_ns)
             last_ns = release_ns
             if not data:
@@ -233,6 +260,7 @@ class _UdpForwarder:
         except OSError as exc:
             self._sock.close()
             raise UsageError(f"cannot listen on {listen}: {exc.strerror}") from None
+        enable_rx_timestamps(self._sock)
         self._sel = selectors.DefaultSelector()
         self._sel.register(self._sock, selectors.EVENT_READ, None)
         self._maps: dict[Any, socket.socket] = {}
@@ -249,15 +277,15 @@ class _UdpForwarder:
                 client = key.data
                 sock: socket.socket = key.fileobj  # type: ignore[assignment]
                 try:
-                    data, addr = sock.recvfrom(_CHUNK)
+                    data, addr, now = recv_stamped(sock)
                 except OSError:
                     continue
-                now = time.monotonic_ns()
                 if client is None:  # from a client, going up
                     out = self._maps.get(addr)
                     if out is None:
                         out = socket.socket(self.upstream.family, socket.SOCK_DGRAM)
                         out.connect((self.upstream.host, self.upstream.port))
+                        enable_rx_timestamps(out)
                         self._maps[addr] = out
                         self._sel.register(out, selectors.EVENT_READ, addr)
                     self._forward(self.up, data, now, lambda b, s=out: s.send(b))
