@@ -29,18 +29,25 @@ class SafeHoldParams:
 
 
 class SafeHold:
-    """Blend between the controller's torque and the hold torque, one call per control period dt_s."""
+    """Blend between the controller's torque and the hold torque, called once per control period.
+
+    The blend advances with station time, so a skipped period (an overrun) does not stretch the ramp.
+    """
 
     def __init__(self, params: SafeHoldParams, dt_s: float) -> None:
         self.params = params
-        self._step = min(1.0, dt_s / params.ramp_s)
+        self._dt_s = dt_s
+        self._t_prev: float | None = None
         self.weight = 0.0  # 1: controller only, 0: hold only; starts held (no master data yet)
         self.holding = True
         self.events = 0  # watchdog trips after data had flowed
         self._had_data = False
 
-    def torque(self, controller_n: float, velocity_mps: float, fresh: bool) -> float:
-        """Torque to command (N): the controller's when master data is fresh, else the hold's."""
+    def torque(self, t_s: float, controller_n: float, velocity_mps: float, fresh: bool) -> float:
+        """Torque to command (N) at station time t_s (s): the controller's when master data is fresh,
+        else the hold's."""
+        step = (self._dt_s if self._t_prev is None else max(0.0, t_s - self._t_prev)) / self.params.ramp_s
+        self._t_prev = t_s
         if fresh:
             self._had_data = True
             if self.holding:
@@ -52,9 +59,9 @@ class SafeHold:
         target = 0.0 if self.holding else 1.0
         w = self.weight
         if w < target:
-            w = min(target, w + self._step)
+            w = min(target, w + step)
         elif w > target:
-            w = max(target, w - self._step)
+            w = max(target, w - step)
         self.weight = w
         hold = -self.params.damping_nspm * velocity_mps
         return w * controller_n + (1.0 - w) * hold

@@ -24,7 +24,7 @@ from slave_station.safe_hold import SafeHold
 from slave_station.world import RobotEnvironmentWorld
 
 TRACE_COLUMNS = (
-    "t", "x_s", "dx_s", "f_e", "u_s", "u_ctrl", "s_s", "x_m_rx", "dx_m_rx", "f_h_rx", "e_p", "e_f",
+    "t", "x_s", "dx_s", "f_e", "u_s", "u_ctrl", "s_s", "t_m_rx", "x_m_rx", "dx_m_rx", "f_h_rx", "e_p", "e_f",
     "rx_age_ms", "rx_delay_ms", "hold_weight",
 )  # fmt: skip
 
@@ -53,12 +53,13 @@ class SlaveRole:
     def cycle(self, t_s: float, fb: Feedback, link: PeerLink, now_mono_ns: int) -> tuple[float, Sequence[float]]:
         rx = link.take()
         x_m = v_m = f_h = 0.0
+        t_m = float("nan")
         age_ms = delay_ms = float("nan")
         fresh = False
         echo = (0, 0, 0)
         if rx is not None:
             msg = rx.msg
-            x_m, v_m, f_h = msg.x_m, msg.dx_m, msg.f_h
+            t_m, x_m, v_m, f_h = msg.t_s, msg.x_m, msg.dx_m, msg.f_h
             age_ns = now_mono_ns - rx.recv_mono_ns
             age_ms = age_ns * 1e-6
             delay_ms = (rx.recv_time_ns - msg.send_time_ns) * 1e-6
@@ -72,13 +73,13 @@ class SlaveRole:
         x_s, v_s, f_e = fb.position_m, fb.velocity_mps, fb.force_n
         cmd = self.controller.step(x_s, v_s, f_e, x_m, v_m, f_h)
         was_holding = self.hold.holding
-        u = self.hold.torque(cmd.u_n, v_s, fresh)
+        u = self.hold.torque(t_s, cmd.u_n, v_s, fresh)
         if self.hold.holding != was_holding and self.first_data_t_s is not None:
             state = "safe hold (master data missing)" if self.hold.holding else "tracking (master data back)"
             sys.stderr.write(f"slave-station: {state} at t = {t_s:.3f} s\n")
         link.publish(wire.SlaveState(t_s, x_s, v_s, f_e, u, cmd.s, *echo))
         row = (
-            t_s, x_s, v_s, f_e, u, cmd.u_n, cmd.s, x_m, v_m, f_h, x_m - x_s, f_h - f_e,
+            t_s, x_s, v_s, f_e, u, cmd.u_n, cmd.s, t_m, x_m, v_m, f_h, x_m - x_s, f_h - f_e,
             age_ms, delay_ms, self.hold.weight,
         )  # fmt: skip
         return u, row

@@ -17,6 +17,7 @@ import socket
 import subprocess
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -111,6 +112,25 @@ class _Interrupted(Exception):
     pass
 
 
+@dataclass(frozen=True)
+class Topology:
+    """Where the three processes run and how they reach each other.
+
+    slave_listen: the slave's Zenoh endpoint (netem's upstream); proxy_listen: netem's endpoint,
+    which the master connects to; wrappers: a command prefix per process ("netem", "slave", "master"),
+    e.g. ["ip", "netns", "exec", "hostA"] to run it on another (namespace) host.
+    """
+
+    slave_listen: str
+    proxy_listen: str
+    wrappers: dict[str, list[str]] = field(default_factory=dict)
+
+
+def local_topology() -> Topology:
+    """All three processes on this host, on loopback."""
+    return Topology(f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}")
+
+
 def run(args: argparse.Namespace) -> int:
     sc = scenario_from_args(args)
     if sc.paper:
@@ -121,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     (run_dir / "scenario.toml").write_text(to_toml(sc))
     start_timeout = args.start_timeout or 20.0 + 4 * sc.delay_ms * 1e-3
-    status = run_processes(sc, run_dir, start_timeout)
+    status = run_processes(sc, run_dir, start_timeout, local_topology())
     metrics = hil_metrics(sc, run_dir, interrupted=status != "completed")
     write_json(run_dir / "metrics.json", metrics)
     hil_figures(run_dir, sc, plots=not args.no_plots)
@@ -141,10 +161,10 @@ def run(args: argparse.Namespace) -> int:
     return 0 if status == "completed" else 1 if status.startswith("failed") else 130
 
 
-def run_processes(sc: Scenario, run_dir: Path, start_timeout_s: float) -> str:
+def run_processes(sc: Scenario, run_dir: Path, start_timeout_s: float, topo: Topology) -> str:
     """Run netem, slave and master; return "completed", "interrupted" or "failed: <reason>"."""
     procs = Processes(run_dir)
-    slave_port, proxy_port = free_port(), free_port()
+    wrap = topo.wrappers
     prefix = f"teleop/{run_dir.name}".replace(" ", "_")
     py = sys.executable
     delay_s = sc.delay_ms * 1e-3
@@ -160,17 +180,17 @@ def run_processes(sc: Scenario, run_dir: Path, start_timeout_s: float) -> str:
     status = "completed"
     try:
         procs.start("netem", [
-            py, "-m", "netem", "proxy", "--listen", f"tcp/127.0.0.1:{proxy_port}",
-            "--upstream", f"tcp/127.0.0.1:{slave_port}", "--delay-ms", f"{sc.delay_ms}",
+            *wrap.get("netem", []), py, "-m", "netem", "proxy", "--listen", topo.proxy_listen,
+            "--upstream", topo.slave_listen, "--delay-ms", f"{sc.delay_ms}",
             "--ready-file", str(run_dir / "netem.ready"), "--stats-json", str(run_dir / "netem_stats.json"),
         ])  # fmt: skip
         _wait_ready(run_dir / "netem.ready", procs, "netem", 15.0)
         procs.start("slave", [
-            py, "-m", "slave_station", "--listen", f"tcp/127.0.0.1:{slave_port}",
+            *wrap.get("slave", []), py, "-m", "slave_station", "--listen", topo.slave_listen,
             "--duration", f"{sc.duration_s + delay_s + 0.5}", *common,
         ])  # fmt: skip
         procs.start("master", [
-            py, "-m", "master_station", "--connect", f"tcp/127.0.0.1:{proxy_port}",
+            *wrap.get("master", []), py, "-m", "master_station", "--connect", topo.proxy_listen,
             "--duration", f"{sc.duration_s}", *common,
         ])  # fmt: skip
         status = _watch(procs, sc, start_timeout_s)

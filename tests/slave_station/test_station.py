@@ -1,0 +1,137 @@
+"""The slave station as a real process against a real master process over Zenoh on loopback."""
+
+from __future__ import annotations
+
+import json
+import struct
+import time
+
+import numpy as np
+import pytest
+
+from hil import wire
+from hil.record import read_trace
+from hil.zenoh_session import open_session
+
+
+def wait_for(path, timeout_s=20.0):
+    deadline = time.monotonic() + timeout_s
+    while not path.exists() or path.stat().st_size == 0:
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{path} did not appear")
+        time.sleep(0.05)
+
+
+def test_watchdog_holds_then_resumes_after_master_restart(launcher, tmp_path):
+    """Kill -9 the master mid-run: the slave goes to safe hold within the watchdog timeout, keeps its drive
+    enabled, and resumes when a restarted master sends again. The killed master's trace is readable."""
+    port = launcher.free_port()
+    prefix = f"test/{port}"
+    common = ["--prefix", prefix]
+    slave = launcher.start(
+        "slave", "slave_station", "--listen", f"tcp/127.0.0.1:{port}", "--duration", "10",
+        "--out", str(tmp_path / "s"), *common,
+    )  # fmt: skip
+    m1 = launcher.start(
+        "m1", "master_station", "--connect", f"tcp/127.0.0.1:{port}", "--out", str(tmp_path / "m1"), *common
+    )
+    wait_for(tmp_path / "m1" / "master_trace.arrows")
+    time.sleep(3.0)
+    m1.kill()
+    m1.wait()
+    time.sleep(1.5)
+    m2 = launcher.start(
+        "m2", "master_station", "--connect", f"tcp/127.0.0.1:{port}", "--duration", "3",
+        "--out", str(tmp_path / "m2"), *common,
+    )  # fmt: skip
+    assert m2.wait(30) == 0, launcher.log("m2")
+    assert slave.wait(30) == 0, launcher.log("slave")
+
+    summary = json.loads((tmp_path / "s" / "slave_summary.json").read_text())
+    assert summary["drive"]["faults"] == 0 and summary["drive"]["emcy"] == []
+    assert summary["watchdog_events"] >= 1
+    assert summary["link"]["peer_restarts"] >= 1
+
+    tr = read_trace(tmp_path / "s" / "slave_trace.arrows")
+    assert np.all(np.isfinite(tr["u_s"]))
+    # the gap left by the killed master: the newest master state ages past the watchdog timeout
+    age = tr["rx_age_ms"]
+    gap = np.flatnonzero(age > 500.0)
+    assert gap.size > 0, "no gap seen"
+    first = gap[0]
+    t, w = tr["t"], tr["hold_weight"]
+    t_last = t[first] - age[first] * 1e-3  # when the last master state before the kill arrived
+    # holding (weight falling) one cycle after the 10 ms timeout, fully held after the 100 ms ramp
+    assert w[np.searchsorted(t, t_last + 0.012)] < 1.0
+    assert w[np.searchsorted(t, t_last + 0.010 + 0.100 + 0.005)] == 0.0
+    window = (t > t_last - 0.01) & (t < t_last + 0.2)
+    du = np.abs(np.diff(tr["u_s"][window]))
+    assert du.max() < 1.0, f"torque step of {du.max():.2f} N in one cycle entering the hold"
+    # resumed with the second master: tracking again (full weight) for a while after the gap
+    assert np.count_nonzero(w[first:] == 1.0) > 1000
+    # the killed master's trace is readable up to its last second
+    m1_trace = read_trace(tmp_path / "m1" / "master_trace.arrows")
+    last_master_t = np.nanmax(tr["t_m_rx"][:first])
+    assert m1_trace["t"][-1] >= last_master_t - 1.0
+
+
+def test_malformed_and_replayed_messages_are_dropped_and_counted(launcher, tmp_path):
+    port = launcher.free_port()
+    prefix = f"test/{port}"
+    common = ["--prefix", prefix]
+    slave = launcher.start(
+        "slave", "slave_station", "--listen", f"tcp/127.0.0.1:{port}", "--duration", "6",
+        "--out", str(tmp_path / "s"), *common,
+    )  # fmt: skip
+    master = launcher.start(
+        "master", "master_station", "--connect", f"tcp/127.0.0.1:{port}", "--duration", "5",
+        "--out", str(tmp_path / "m"), *common,
+    )  # fmt: skip
+    key = wire.state_key(prefix, "master")
+    captured: list[bytes] = []
+    session = open_session(connect=[f"tcp/127.0.0.1:{port}"])
+    try:
+        sub = session.declare_subscriber(key, lambda s: captured.append(bytes(s.payload.to_bytes())))
+        wait_for(tmp_path / "m" / "master_trace.arrows")
+        time.sleep(1.0)
+        sub.undeclare()
+        assert len(captured) > 200
+        good = captured[:100]
+        pub = session.declare_publisher(key)
+        n = 100
+        for payload in good:
+            pub.put(payload)  # replayed: old sequence numbers
+            pub.put(payload[:-3])  # wrong size
+            pub.put(payload[:2] + bytes([99]) + payload[3:])  # wrong version
+            pub.put(payload[:32] + struct.pack("<d", float("nan")) + payload[40:])  # non-finite x_m
+            time.sleep(0.002)
+        pub.undeclare()
+    finally:
+        session.close()
+    assert master.wait(30) == 0, launcher.log("master")
+    assert slave.wait(30) == 0, launcher.log("slave")
+    link = json.loads((tmp_path / "s" / "slave_summary.json").read_text())["link"]
+    assert link["dropped_size"] >= n
+    assert link["dropped_version"] >= n
+    assert link["dropped_non_finite"] >= n
+    assert link["dropped_old_seq"] + link["dropped_repeated_seq"] >= n
+    tr = read_trace(tmp_path / "s" / "slave_trace.arrows")
+    for col in ("x_m_rx", "f_h_rx", "u_s"):
+        assert np.all(np.isfinite(tr[col])), col
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (["--listen", "tcp/localhost"], "cannot parse endpoint"),
+        (["--rate", "-1"], "--rate: must be > 0"),
+        (["--node-id", "200"], "--node-id"),
+        (["--config", "/nonexistent.toml"], "cannot read config"),
+        (["--external-drive"], "--external-drive needs --can-channel"),
+    ],
+)
+def test_bad_options_are_one_line_and_exit_2(launcher, tmp_path, args, match):
+    p = launcher.start("bad", "slave_station", *args, "--out", str(tmp_path / "o"))
+    assert p.wait(30) == 2
+    out = launcher.log("bad").strip().splitlines()
+    assert len(out) == 1 and match in out[0], out
