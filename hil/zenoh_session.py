@@ -1,7 +1,8 @@
 """Opening Zenoh sessions the way every part of this project needs them.
 
 Multicast scouting is always off unless a user's config file turns it on (the default would send
-traffic out on every interface); peers are reached through explicit endpoints. Through a delay T
+traffic out on every interface), and so is gossip (a peer learning its peer's own locators would
+connect to it directly, around a netem proxy); peers are reached through explicit endpoints. Through a delay T
 a session takes about 4T to open, so open/accept timeouts are set from the expected delay.
 """
 
@@ -54,6 +55,7 @@ def make_config(
         config = zenoh.Config()
         config.insert_json5("mode", json.dumps(mode))
         config.insert_json5("scouting/multicast/enabled", "false")
+        config.insert_json5("scouting/gossip/enabled", "false")
     for e in (*listen, *connect):
         check_endpoint(e)
     if listen:
