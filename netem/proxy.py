@@ -28,8 +28,9 @@ from netem.stats import Window
 
 _CHUNK = 65536
 _POLL_S = 0.2
-# Kernel receive timestamps (Linux): the hold starts when the data reached the socket, not when the
-# reader thread woke up. SO_TIMESTAMPING with software RX stamps works for TCP and UDP.
+# UDP: kernel receive timestamps (Linux), so that a datagram's hold starts when it reached the socket,
+# not when the reader thread woke up. Not for TCP: there the stamp of a coalesced segment can be older
+# than some of its bytes (measured: released 0.4 ms early), so TCP holds start at the reader's wake-up.
 _SO_TIMESTAMPING = 37
 _SOF_RX_SOFTWARE = (1 << 3) | (1 << 4)
 _ANC_BYTES = 128
@@ -72,7 +73,7 @@ def enable_rx_timestamps(sock: socket.socket) -> None:
 
 
 def recv_stamped(sock: socket.socket) -> tuple[bytes, Any, int]:
-    """recvmsg: (data, sender address, arrival time on time.monotonic_ns()); b"" at end of stream.
+    """recvmsg on a datagram socket: (data, sender address, arrival time on time.monotonic_ns()).
 
     Arrival is the kernel's software RX stamp converted from CLOCK_REALTIME, or now if there is none.
     """
@@ -157,7 +158,6 @@ class _TcpConnection:
         self._lock = threading.Lock()
         for s in self.socks:
             s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            enable_rx_timestamps(s)
         for src, dst, d in ((client, upstream, up), (upstream, client, down)):
             threading.Thread(target=self._pump, args=(src, dst, d), name=f"netem-tcp-{d.name}", daemon=True).start()
 
@@ -166,9 +166,10 @@ class _TcpConnection:
         last_ns = 0
         while True:
             try:
-                data, _, now = recv_stamped(src)
+                data = src.recv(_CHUNK)
             except OSError:
-                data, now = b"", time.monotonic_ns()
+                data = b""
+            now = time.monotonic_ns()
             release_ns = max(d.link.plan(now, reliable=True)[0], last_ns)
             last_ns = release_ns
             if not data:
