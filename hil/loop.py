@@ -112,6 +112,7 @@ class CycleLoop:
         thread_cpu0, process_cpu0 = time.thread_time(), time.process_time()
         start = now() + period
         end_ns = None if self.duration_s is None else start + int(self.duration_s * 1e9)
+        n_deadlines = math.inf if end_ns is None else -(-(end_ns - start) // period)  # deadlines before end_ns
         deadline, k = start, 0
         try:
             while not self._stop and (end_ns is None or deadline < end_ns):
@@ -132,7 +133,7 @@ class CycleLoop:
                 if done > deadline:
                     self.overruns += 1
                     nk = (done - start) // period + 1
-                    self.skipped += nk - k
+                    self.skipped += min(nk, n_deadlines) - k
                     k, deadline = nk, start + nk * period
         finally:
             self._wall_s = max(now() - start, 1) / 1e9

@@ -51,8 +51,9 @@ def test_overruns_skip_missed_deadlines_without_burst() -> None:
             time.sleep(0.0035)  # 3.5 periods at 1 kHz
 
     stats = CycleLoop(slow, rate_hz=1000.0, duration_s=0.4).run()
-    assert stats["overruns"] >= len(ks) // 2 - 1
-    assert stats["skipped_deadlines"] >= 3 * stats["overruns"]
+    slow_cycles = len(ks) // 2
+    assert stats["overruns"] >= slow_cycles  # each slow cycle overruns (other stalls may add more)
+    assert stats["skipped_deadlines"] >= 3 * slow_cycles  # ... and skips at least 3 deadlines
     assert stats["cycles"] + stats["skipped_deadlines"] <= 0.4 * 1000 + 1
     assert all(b > a for a, b in zip(ks, ks[1:], strict=False))
     assert any(b - a >= 4 for a, b in zip(ks, ks[1:], strict=False))  # deadlines were skipped, not replayed
