@@ -191,5 +191,19 @@ def run_bench(delays_ms: list[float], mechanisms: list[str], count: int = 5000, 
     }
 
 
+def format_table(result: dict[str, Any]) -> str:
+    """The points as a Markdown table (requested T, measured one-way p50/p99/max, error p99/max)."""
+    rows = ["| mechanism | T ms | p50 ms | p99 ms | max ms | error p50 ms | error p99 ms | |error| p99 ms | received |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for p in result["points"]:
+        if not p.get("received"):
+            rows.append(f"| {p['mechanism']} | {p['requested_ms']:g} | - | - | - | - | - | - | 0 |")
+            continue
+        rows.append(f"| {p['mechanism']} | {p['requested_ms']:g} | {p['p50_ms']:.3f} | {p['p99_ms']:.3f} | "
+                    f"{p['max_ms']:.3f} | {p['error_p50_ms']:+.3f} | {p['error_p99_ms']:+.3f} | "
+                    f"{p['error_abs_p99_ms']:.3f} | {p['received']}/{p['sent']} |")
+    return "\n".join(rows)
+
+
 if __name__ == "__main__":  # publisher process: python -m netem.bench ENDPOINT COUNT RATE_HZ DELAY_MS
     publish(sys.argv[1], int(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4]))

@@ -219,18 +219,25 @@ def _cmd_tc(args: argparse.Namespace) -> int:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from netem.bench import run_bench
+    from netem.bench import format_table, run_bench
 
     mechanisms = [m.strip() for m in args.mechanisms.split(",") if m.strip()]
     unknown = sorted(set(mechanisms) - {"direct", "proxy", "playout"})
     if unknown or not mechanisms:
         raise UsageError(f"--mechanisms: unknown {', '.join(unknown) or '(empty)'} (direct, proxy, playout)")
+    if args.json is not None:  # fail now rather than after the run
+        try:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.touch()
+        except OSError as exc:
+            raise UsageError(f"cannot write --json {args.json}: {exc.strerror}") from None
     result = run_bench(args.delays_ms, mechanisms, count=args.count, rate_hz=args.rate_hz,
                        port_base=args.port_base, spin_ns=int(args.spin_us * 1e3), rt_priority=args.rt_priority)
     text = json.dumps(result, indent=1)
     if args.json is not None:
         args.json.write_text(text + "\n")
     print(text, flush=True)
+    print(format_table(result), file=sys.stderr, flush=True)
     return 0
 
 
