@@ -86,7 +86,10 @@ def build_parser(role: str) -> OneLineArgumentParser:
     p.add_argument("--config", metavar="FILE", help="scenario TOML; the station takes its own keys")
     p.add_argument("--rate", type=positive_float, metavar="HZ", help="control rate (default: config or 1000)")
     p.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds (default: run)")
-    p.add_argument("--can-interface", default="virtual", help="python-can interface (virtual, socketcan, ...)")
+    p.add_argument(
+        "--can-interface", default="inproc",
+        help="python-can interface: inproc (default, emulated drive in this process), virtual, socketcan, ...",
+    )  # fmt: skip
     p.add_argument("--can-channel", help="python-can channel (default: a private virtual channel)")
     p.add_argument("--node-id", type=positive_int, default=1, help="CANopen node id of the drive (1)")
     p.add_argument(

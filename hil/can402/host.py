@@ -15,6 +15,7 @@ from pathlib import Path
 import can
 
 from hil.can402.drive import Cia402Drive
+from hil.can402.inproc import InProcessBus
 from hil.servo import ServoAxis
 
 
@@ -47,7 +48,12 @@ class DriveHost:
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._timer: threading.Thread | None = None
-        self._notifier = can.Notifier(bus, [_Dispatch(self)], timeout=0.02)
+        # on an inproc bus the nodes answer in the sender's thread; elsewhere a Notifier feeds them
+        self._notifier: can.Notifier | None = None
+        if isinstance(bus, InProcessBus):
+            bus.set_handler(self.dispatch)
+        else:
+            self._notifier = can.Notifier(bus, [_Dispatch(self)], timeout=0.02)
 
     def add_drive(
         self,
@@ -101,7 +107,10 @@ class DriveHost:
         self._stop.set()
         if self._timer is not None:
             self._timer.join(1.0)
-        self._notifier.stop()
+        if self._notifier is not None:
+            self._notifier.stop()
+        else:
+            self.bus.set_handler(None)
         for logger in self.loggers:
             logger.stop()
 

@@ -1,0 +1,118 @@
+"""`inproc`: an in-process python-can bus that delivers frames in the sender's thread.
+
+python-can's `virtual` bus hands every frame to the receiving bus's queue, to be picked up by
+another thread (a Notifier): at 1 kHz with four frames a cycle, those thread hand-offs cost about
+0.25 ms of CPU per cycle and put 1-2 ms spikes on the SYNC-to-feedback latency under the GIL. On an
+`inproc` channel a bus may instead register a *handler* (an emulated node): a frame sent by any other
+bus is handed to it at once, in the sending thread, and the frames the node sends in reply are
+queued for the other buses before `send` returns. A station's SYNC therefore returns with the
+drive's TPDOs already waiting, without a thread switch, exactly as on a real bus where the drive
+answers within the cycle.
+
+Buses without a handler receive through a queue, as with `virtual`, so any python-can code (a
+Notifier, `can.Logger`, the canopen package) works unchanged. The interface is registered with
+python-can as `inproc` (entry point `can.interface`), so `can.Bus(interface="inproc", channel=C)`
+opens it.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+import can
+
+Handler = Callable[[can.Message], None]
+
+_channels: dict[Any, list[InProcessBus]] = {}
+_channels_lock = threading.Lock()
+
+
+def _copy(msg: can.Message, timestamp: float, channel: Any) -> can.Message:
+    return can.Message(
+        timestamp=timestamp,
+        arbitration_id=msg.arbitration_id,
+        is_extended_id=msg.is_extended_id,
+        is_remote_frame=msg.is_remote_frame,
+        is_error_frame=msg.is_error_frame,
+        channel=channel,
+        dlc=msg.dlc,
+        data=bytes(msg.data),
+        is_fd=msg.is_fd,
+        is_rx=True,
+        bitrate_switch=msg.bitrate_switch,
+        error_state_indicator=msg.error_state_indicator,
+        check=False,
+    )
+
+
+class InProcessBus(can.BusABC):
+    """A bus on channel `channel` (any hashable); see the module docstring.
+
+    rx_queue_size: frames kept for a reader that does not keep up (oldest dropped, counted in
+    `rx_overflows`); 0 for unbounded.
+    """
+
+    def __init__(self, channel: Any = "inproc-0", rx_queue_size: int = 10_000, **kwargs: Any) -> None:
+        super().__init__(channel=channel, **kwargs)
+        self.channel_id = channel
+        self.channel_info = f"in-process bus channel {channel}"
+        self._queue: deque[can.Message] = deque(maxlen=rx_queue_size or None)
+        self._ready = threading.Condition(threading.Lock())
+        self._handler: Handler | None = None
+        self.rx_overflows = 0
+        self._open = True
+        with _channels_lock:
+            self._peers = _channels.setdefault(channel, [])
+            self._peers.append(self)
+
+    def set_handler(self, handler: Handler | None) -> None:
+        """Deliver frames from the other buses by calling handler(msg) in the sender's thread."""
+        self._handler = handler
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if not self._open:
+            raise can.CanOperationError("bus is shut down")
+        now = time.time()
+        peers = [bus for bus in self._peers if bus is not self]
+        # queued readers get the frame before any handler can answer it, as on a real bus
+        for bus in peers:
+            if bus._handler is None:
+                bus._enqueue(_copy(msg, now, self.channel_id))
+        for bus in peers:
+            handler = bus._handler
+            if handler is not None:
+                handler(_copy(msg, now, self.channel_id))
+
+    def _enqueue(self, msg: can.Message) -> None:
+        with self._ready:
+            if self._queue.maxlen is not None and len(self._queue) == self._queue.maxlen:
+                self.rx_overflows += 1
+            self._queue.append(msg)
+            self._ready.notify()
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        q = self._queue
+        if q:
+            return q.popleft(), False
+        if timeout == 0:
+            return None, False
+        with self._ready:
+            if not q and not self._ready.wait_for(lambda: bool(q) or not self._open, timeout):
+                return None, False
+        return (q.popleft(), False) if q else (None, False)
+
+    def shutdown(self) -> None:
+        if not self._open:
+            return
+        self._open = False
+        with self._ready:
+            self._ready.notify_all()
+        with _channels_lock:
+            self._peers.remove(self)
+            if not self._peers:
+                _channels.pop(self.channel_id, None)
+        super().shutdown()
