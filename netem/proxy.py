@@ -154,6 +154,7 @@ class _TcpConnection:
 
     def __init__(self, client: socket.socket, upstream: socket.socket, up: Direction, down: Direction) -> None:
         self.socks = (client, upstream)
+        self.closed = False
         self._shut = 0
         self._lock = threading.Lock()
         for s in self.socks:
@@ -196,6 +197,7 @@ class _TcpConnection:
             self.close()
 
     def close(self) -> None:
+        self.closed = True
         for s in self.socks:
             with contextlib.suppress(OSError):
                 s.shutdown(socket.SHUT_RDWR)
@@ -239,6 +241,7 @@ class _TcpForwarder:
                 client.close()
                 continue
             upstream.settimeout(None)
+            self._conns = [c for c in self._conns if not c.closed]
             self._conns.append(_TcpConnection(client, upstream, self.up, self.down))
 
     def stop(self) -> None:
