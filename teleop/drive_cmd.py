@@ -5,13 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 import signal
+import sys
 import threading
 from pathlib import Path
 
 import can
 
 from hil.can402 import EmulatedDrive
-from hil.cli_errors import UsageError, non_negative_float, positive_float
+from hil.cli_errors import OneLineArgumentParser, UsageError, non_negative_float, positive_float
 from hil.plant import Impedance
 from hil.scaling import DriveScaling
 from hil.servo import ServoAxis
@@ -46,9 +47,13 @@ def build_axis(side: str, force_noise_std_n: float = 0.0, seed: int = 0) -> Serv
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("drive", help="run an emulated CiA 402 servo drive on a CAN bus")
+    _add_arguments(p)
+
+
+def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--side", choices=("master", "slave"), required=True, help="which world the drive holds")
     p.add_argument("--interface", choices=INTERFACES, default="udp_multicast", help="python-can interface")
-    p.add_argument("--channel", default=None, help="python-can channel (default: the interface's)")
+    p.add_argument("--channel", default=None, help="python-can channel (default: teleop, 239.74.163.2, can0)")
     p.add_argument("--node-id", type=node_id, required=True, help="CANopen node id, 1..127")
     p.add_argument("--deterministic", action="store_true", help="advance the world by --period per SYNC")
     p.add_argument("--period", type=positive_float, default=1e-3, help="nominal SYNC period (s)")
@@ -58,12 +63,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+DEFAULT_CHANNELS = {"virtual": "teleop", "udp_multicast": "239.74.163.2", "socketcan": "can0"}
+
+
 def _open_bus(interface: str, channel: str | None) -> can.BusABC:
-    kwargs = {} if channel is None else {"channel": channel}
-    if interface == "virtual" and channel is None:
-        kwargs["channel"] = "teleop"
+    """Open the bus; udp_multicast defaults to python-can's IPv4 group (routed on lo in a netns)."""
+    channel = DEFAULT_CHANNELS[interface] if channel is None else channel
     try:
-        return can.Bus(interface=interface, **kwargs)
+        return can.Bus(interface=interface, channel=channel)
     except (OSError, can.CanError, ValueError, ImportError) as exc:
         raise UsageError(f"cannot open {interface} channel {channel}: {exc}") from None
 
@@ -100,3 +107,19 @@ def run(args: argparse.Namespace) -> int:
     finally:
         bus.shutdown()
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m teleop.drive_cmd ...`: the same command without loading the other subcommands."""
+    parser = OneLineArgumentParser(prog="teleop drive", description=__doc__.splitlines()[0])
+    _add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        return args.run(args)
+    except UsageError as exc:
+        sys.stderr.write(f"teleop drive: error: {exc}\n")
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -28,6 +28,7 @@ from teleop.drive_cmd import build_axis
 
 INTERFACE = os.environ.get("CAN402_TEST_INTERFACE", "virtual")
 REPO = Path(__file__).resolve().parents[3]
+UDP_GROUP = "239.74.163.2"  # python-can's IPv4 default group, the one `teleop drive` uses
 _channels = itertools.count()
 
 
@@ -98,11 +99,11 @@ class Rig:
 
 
 def _start_process_drive(bus: can.BusABC, node_id: int, side: str, deterministic: bool) -> subprocess.Popen:
+    # `python -m teleop.drive_cmd` is `teleop drive` without the other subcommands' imports
     cmd = [
         sys.executable,
         "-m",
-        "teleop",
-        "drive",
+        "teleop.drive_cmd",
         "--side",
         side,
         "--interface",
@@ -139,7 +140,7 @@ def make_rig() -> Iterator[Callable[..., Rig]]:
             cleanups.append(drive.close)
             cleanups.append(bus.shutdown)
             return Rig(bus, node_id, axis.scaling, drive.node)
-        bus = can.Bus(interface="udp_multicast")
+        bus = can.Bus(interface="udp_multicast", channel=UDP_GROUP)
         cleanups.append(bus.shutdown)
         proc = _start_process_drive(bus, node_id, side, deterministic)
 

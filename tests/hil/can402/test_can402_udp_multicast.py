@@ -1,0 +1,113 @@
+"""The scenario tests again on `udp_multicast`, with the drive in another process, inside a network
+namespace that has only loopback (python-can's udp_multicast sends on the default-route interface)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import uuid
+import xml.etree.ElementTree as ET
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parents[2]
+SCENARIOS = [
+    "test_can402_statemachine.py",
+    "test_can402_sdo.py",
+    "test_can402_pdo.py",
+    "test_can402_sync.py",
+    "test_can402_monitoring.py",
+    "test_can402_malformed.py",
+    "test_can402_client.py",
+    "test_can402_host.py",
+]
+
+pytestmark = pytest.mark.skipif(
+    os.environ.get("CAN402_TEST_INTERFACE", "virtual") != "virtual", reason="already inside the udp run"
+)
+
+
+def _ip(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=30)
+
+
+@pytest.fixture
+def netns() -> Iterator[str]:
+    """A fresh network namespace with only loopback and the multicast route on it."""
+    if shutil.which("ip") is None:
+        pytest.skip("no `ip` command (iproute2) to make a network namespace")
+    if os.geteuid() != 0:
+        pytest.skip("making a network namespace needs root")
+    name = f"can402-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    made = _ip("netns", "add", name)
+    if made.returncode != 0:
+        pytest.skip(f"cannot make a network namespace: {made.stderr.strip()}")
+    try:
+        for args in (("link", "set", "lo", "up"), ("route", "add", "224.0.0.0/4", "dev", "lo")):
+            r = _ip("-n", name, *args)
+            assert r.returncode == 0, r.stderr
+        yield name
+    finally:
+        _ip("netns", "delete", name)
+
+
+def test_scenarios_on_udp_multicast(netns: str, tmp_path: Path) -> None:
+    report = tmp_path / "udp.xml"
+    env = {**os.environ, "CAN402_TEST_INTERFACE": "udp_multicast"}
+    cmd = ["ip", "netns", "exec", netns, sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+           f"--junitxml={report}", *[str(HERE / s) for s in SCENARIOS]]
+    run = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    suite = ET.parse(report).getroot().find("testsuite")
+    assert suite is not None
+    counts = {k: int(suite.get(k, "0")) for k in ("tests", "failures", "errors", "skipped")}
+    assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
+    assert counts["failures"] == counts["errors"] == 0
+    skipped = [c.get("name") for c in suite.iter("testcase") if c.find("skipped") is not None]
+    assert all(name.startswith("test_real_time_drive_advances") for name in skipped), skipped
+    assert counts["tests"] - counts["skipped"] >= 80, counts
+
+
+def test_teleop_drive_command_on_udp_multicast(netns: str) -> None:
+    """`teleop drive` in one process, a DriveClient in another, both in the namespace."""
+    client_code = (
+        "import can, json\n"
+        "from hil.can402 import DriveClient\n"
+        "from hil.scaling import DriveScaling\n"
+        "bus = can.Bus(interface='udp_multicast', channel='239.74.163.2')\n"
+        "c = DriveClient(bus, 9, DriveScaling(rated_force_n=10.0), feedback_timeout_s=1.0)\n"
+        "c.setup()\n"
+        "fbs = []\n"
+        "for k in range(300):\n"
+        "    fbs.append(c.sync()); c.send_torque(2.0)\n"
+        "c.shutdown()\n"
+        "print(json.dumps({'x': fbs[-1].position_m, 'state': fbs[-1].state.name, 'missed': c.missed_feedback}))\n"
+        "bus.shutdown()\n"
+    )
+    drive = subprocess.Popen(
+        ["ip", "netns", "exec", netns, sys.executable, "-m", "teleop", "drive", "--side", "master",
+         "--interface", "udp_multicast", "--node-id", "9"],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        assert drive.stdout is not None
+        assert "ready" in drive.stdout.readline()
+        time.sleep(0.2)
+        client = subprocess.run(["ip", "netns", "exec", netns, sys.executable, "-c", client_code],
+                                cwd=REPO, capture_output=True, text=True, timeout=120)
+        assert client.returncode == 0, client.stderr
+        result = json.loads(client.stdout)
+        assert result["state"] == "OPERATION_ENABLED" and result["x"] > 0.0
+    finally:
+        drive.send_signal(signal.SIGINT)
+        out, err = drive.communicate(timeout=20)
+    assert drive.returncode == 0, err
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["state"] == "SWITCH_ON_DISABLED" and summary["malformed_frames"] == 0
