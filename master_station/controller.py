@@ -69,11 +69,12 @@ class MasterController:
         self._int_f = 0.0
         self._prev: tuple[float, float] | None = None
 
-    def sliding_variable(self, x: float, v: float, f_h: float) -> float:
-        """Eq. (13) at this sample, advancing the integrals (call once per period)."""
+    def sliding_variable(self, x: float, v: float, f_h: float, dt_s: float | None = None) -> float:
+        """Eq. (13) at this sample, advancing the integrals over dt_s (s) since the previous sample
+        (default: the control period; a real-time station passes the time actually elapsed)."""
         if self._prev is not None:
             px, pf = self._prev
-            h = 0.5 * self.dt_s
+            h = 0.5 * (self.dt_s if dt_s is None else dt_s)
             self._int_x += h * (x + px)
             self._int_f += h * (f_h + pf)
         self._prev = (x, f_h)
@@ -101,8 +102,9 @@ class MasterController:
             m * t.stiffness_npm / t.mass_kg
         ) * x
 
-    def step(self, x: float, v: float, f_h: float) -> MasterCommand:
-        s = self.sliding_variable(x, v, f_h)
+    def step(self, x: float, v: float, f_h: float, dt_s: float | None = None) -> MasterCommand:
+        """One control period: sampled x (m), v (m/s), f_h (N); dt_s (s) elapsed since the last step."""
+        s = self.sliding_variable(x, v, f_h, dt_s)
         k = self.gain(x, v, f_h)
         u0 = self.equivalent(x, v, f_h)
         u1 = -self.m_hat * k * self.params.reaching.term(s)

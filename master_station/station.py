@@ -41,6 +41,7 @@ class MasterRole:
         self.slave_lost_events = 0
         self._slave_fresh = False
         self._last_seq = 0
+        self._t_prev: float | None = None
 
     def make_axis(self) -> ServoAxis:
         c = self.config
@@ -48,7 +49,9 @@ class MasterRole:
         return ServoAxis(world, c.master_drive, c.force_noise_std_n, seed=c.seed, max_substep_s=1.0 / c.rate_hz)
 
     def cycle(self, t_s: float, fb: Feedback, link: PeerLink, now_mono_ns: int) -> tuple[float, Sequence[float]]:
-        cmd = self.controller.step(fb.position_m, fb.velocity_mps, fb.force_n)
+        dt = None if self._t_prev is None else t_s - self._t_prev  # longer than a period after an overrun
+        self._t_prev = t_s
+        cmd = self.controller.step(fb.position_m, fb.velocity_mps, fb.force_n, dt)
         link.publish(wire.MasterState(t_s, fb.position_m, fb.velocity_mps, fb.force_n, cmd.u_n, cmd.s))
         rx = link.take()
         x_s = f_e = delay_ms = float("nan")

@@ -49,6 +49,13 @@ def test_sliding_variable_integrates_trapezoidally():
     assert s == pytest.approx(10 * 0.2 + 50 * 0.001 - 0.02)
 
 
+def test_integrals_use_the_elapsed_time_when_given():
+    c = MasterController(params(), dt_s=0.01)
+    c.sliding_variable(0.0, 0.0, 0.0)
+    s = c.sliding_variable(0.2, 0.0, 4.0, dt_s=0.03)  # two periods were skipped
+    assert s == pytest.approx(10 * 0.2 + 50 * 0.003 - 0.06)
+
+
 def test_on_the_surface_the_nominal_closed_loop_is_the_target_impedance():
     """With M_m = M_hat, B_m = B_hat and u = u0 (s = 0), eq. (1) gives M_e a + B_e v + K_e x = f_h."""
     p = params()

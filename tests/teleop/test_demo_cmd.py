@@ -1,0 +1,91 @@
+"""`teleop demo` end to end: netem, slave and master as real processes on this host."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import psutil
+import pytest
+import rerun.chunk as rrc
+
+from hil.record import read_trace
+
+LOOP_KEYS = {"rate_hz", "period_error_p50_us", "period_error_p99_us", "overruns", "cpu_percent"}
+
+
+def demo(*args, timeout=180):
+    return subprocess.run(
+        [sys.executable, "-m", "teleop", "demo", *args], capture_output=True, text=True, timeout=timeout
+    )
+
+
+def test_demo_writes_a_complete_run_directory(tmp_path):
+    out = tmp_path / "run"
+    r = demo("--delay-ms", "200", "--duration", "6", "--out", str(out))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "measured delay" in r.stdout
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["stable"] is True and m["delay_ms"] == 200.0
+    for key in ("position_error_rms_m", "force_error_rms_n", "master_chattering_rms_n", "slave_control_effort_rms_n"):
+        assert key in m
+    # the slave's measured one-way delay is the requested 200 ms plus the transport's fraction of a ms
+    d = m["measured_delay_ms"]
+    assert 200.0 <= d["p50"] < 205.0 and d["count"] > 4000
+    assert set(m["loop"]) == {"master", "slave"}
+    for role in ("master", "slave"):
+        assert LOOP_KEYS <= set(m["loop"][role])
+        assert m["loop"][role]["cycles"] > 4000
+    assert m["counters"]["slave_drive_faults"] == 0 and m["counters"]["master_drive_faults"] == 0
+    # loose bound: a broken loop gives centimetres; the figures against the targets are in bench/
+    assert m["position_error_rms_m"] < 2e-2
+    master, slave = read_trace(out / "master_trace.arrows"), read_trace(out / "slave_trace.arrows")
+    assert master["t"].size > 4000 and slave["t"].size > 4000
+    entities = {str(c.entity_path) for c in rrc.RrdReader(str(out / "recording.rrd")).stream()}
+    assert {"/master/x_m", "/slave/x_s", "/errors/e_p", "/errors/e_f", "/master/u_m", "/slave/u_s"} <= entities
+    for png in ("positions_forces.png", "errors.png", "control.png"):
+        assert (out / png).stat().st_size > 1000
+
+
+def test_ctrl_c_stops_everything_and_keeps_the_record(tmp_path):
+    out = tmp_path / "run"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "teleop", "demo", "--duration", "60", "--delay-ms", "50", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 60
+        while not (out / "slave_trace.arrows").exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(3.0)
+        children = psutil.Process(p.pid).children(recursive=True)
+        assert len(children) >= 3
+        p.send_signal(signal.SIGINT)
+        stdout, stderr = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130, stdout + stderr
+    assert "interrupted" in stdout
+    gone, alive = psutil.wait_procs(children, timeout=5)
+    assert not alive, f"left behind: {alive}"
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["interrupted"] is True
+    assert read_trace(out / "slave_trace.arrows")["t"].size > 1000
+    assert json.loads((out / "slave_summary.json").read_text())["drive"]["faults"] == 0
+
+
+def test_a_station_that_cannot_start_is_reported_in_one_line(tmp_path):
+    r = demo("--duration", "5", "--start-timeout", "0.001", "--out", str(tmp_path / "run"), timeout=60)
+    assert r.returncode == 1
+    lines = [line for line in r.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and "failed" in lines[0] and "station exited" in lines[0], r.stderr
+
+
+@pytest.mark.parametrize(("args", "match"), [(["--delay-ms", "x"], "--delay-ms"), (["--paper"], "--paper")])
+def test_bad_arguments(tmp_path, args, match):
+    r = demo(*args, "--out", str(tmp_path / "run"), timeout=60)
+    assert r.returncode == 2 and match in r.stderr and len(r.stderr.strip().splitlines()) == 1
