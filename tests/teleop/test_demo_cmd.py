@@ -37,7 +37,7 @@ def test_demo_writes_a_complete_run_directory(tmp_path):
     assert 200.0 <= d["p50"] < 205.0 and d["count"] > 4000
     assert set(m["loop"]) == {"master", "slave"}
     for role in ("master", "slave"):
-        assert LOOP_KEYS <= set(m["loop"][role])
+        assert set(m["loop"][role]) >= LOOP_KEYS
         assert m["loop"][role]["cycles"] > 4000
     assert m["counters"]["slave_drive_faults"] == 0 and m["counters"]["master_drive_faults"] == 0
     # loose bound: a broken loop gives centimetres; the figures against the targets are in bench/
