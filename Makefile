@@ -12,7 +12,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/teleop simulate --delay-ms 200 --duration 20
+	$(BIN)/teleop demo --delay-ms 200 --duration 20
 
 test: $(STAMP)
 	$(BIN)/ruff check .
