@@ -165,7 +165,9 @@ def run_point(mechanism: str, delay_ms: float, count: int, rate_hz: float, ports
         result["late"] = extra["playout"]["counts"]["late"]
         result["clock_offset_estimate_ms"] = extra["playout"]["clock_offset_estimate_ms"]
     if "proxy" in extra:
-        result["proxy_applied_up"] = extra["proxy"] and extra["proxy"]["directions"]["up"]["applied_delay"]
+        up = extra["proxy"]["directions"]["up"] if extra["proxy"] else {}
+        result["proxy_applied_up"] = up.get("applied_delay")
+        result["proxy_release_lateness_up"] = up.get("release_lateness")
     result["lost"] = count - result["received"]
     return result
 
@@ -192,16 +194,20 @@ def run_bench(delays_ms: list[float], mechanisms: list[str], count: int = 5000, 
 
 
 def format_table(result: dict[str, Any]) -> str:
-    """The points as a Markdown table (requested T, measured one-way p50/p99/max, error p99/max)."""
-    rows = ["| mechanism | T ms | p50 ms | p99 ms | max ms | error p50 ms | error p99 ms | |error| p99 ms | received |",
-            "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    """The points as a Markdown table: requested T, measured one-way p50/p99/max, error against T, and
+    for the proxy its own hold (arrival at the proxy -> forwarded) p99 minus T."""
+    rows = ["| mechanism | T ms | p50 ms | p99 ms | max ms | error p50 ms | error p99 ms | abs error p99 ms "
+            "| proxy hold p99 - T ms | received |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for p in result["points"]:
         if not p.get("received"):
-            rows.append(f"| {p['mechanism']} | {p['requested_ms']:g} | - | - | - | - | - | - | 0 |")
+            rows.append(f"| {p['mechanism']} | {p['requested_ms']:g} | - | - | - | - | - | - | - | 0 |")
             continue
+        hold = p.get("proxy_applied_up")
+        hold_text = f"{hold['p99_ms'] - p['requested_ms']:+.3f}" if hold else "-"
         rows.append(f"| {p['mechanism']} | {p['requested_ms']:g} | {p['p50_ms']:.3f} | {p['p99_ms']:.3f} | "
                     f"{p['max_ms']:.3f} | {p['error_p50_ms']:+.3f} | {p['error_p99_ms']:+.3f} | "
-                    f"{p['error_abs_p99_ms']:.3f} | {p['received']}/{p['sent']} |")
+                    f"{p['error_abs_p99_ms']:.3f} | {hold_text} | {p['received']}/{p['sent']} |")
     return "\n".join(rows)
 
 
