@@ -76,6 +76,8 @@ _RESTRICTED = (
     | set(range(0x780, 0x800))
 )
 _ERR_GENERIC, _ERR_COMMUNICATION = 0x01, 0x10
+TIME_QUANTUM_S = 1e-5  # real-time mode: the world advances in whole multiples of this (s)
+INTERNAL_SOFTWARE_ERROR = 0x6100
 
 
 @dataclass
@@ -139,6 +141,9 @@ class Cia402Drive:
         self._syncs_counted = 0
         self._seen_sync = False
         self._physics_s: float | None = None
+        self._substep_ticks = max(1, int(axis.max_substep_s / TIME_QUANTUM_S))
+        self._substep_s = self._substep_ticks * TIME_QUANTUM_S
+        self._pieces = [(1 << i, (1 << i) * TIME_QUANTUM_S) for i in range(self._substep_ticks.bit_length())]
         self._fault_since_s = 0.0
         self._limited = False
         self._power_up()
@@ -372,15 +377,34 @@ class Cia402Drive:
     # ---- torque, physics, state ---------------------------------------------------------------
 
     def _settle(self, now: float) -> None:
-        """Advance the world to now with the torque held since the last settle."""
+        """Advance the world to now with the torque held since the last settle.
+
+        Deterministic: by exactly the elapsed logical time. Real time: by the elapsed time in whole
+        TIME_QUANTUM_S (the remainder is carried to the next settle, so the world never drifts),
+        as full substeps of max_substep_s plus binary pieces of the quantum: a handful of distinct
+        step lengths, so the plant's per-step discretisation stays cached.
+        """
         if self._physics_s is None:
             if self._seen_sync:
                 self._physics_s = now  # the world's clock starts at the first SYNC
             return
-        dt = now - self._physics_s
-        if dt > 0:
-            self.axis.advance(dt)
-            self._physics_s = now
+        if self.deterministic:
+            dt = now - self._physics_s
+            if dt > 0:
+                self.axis.advance(dt)
+                self._physics_s = now
+            return
+        ticks = int((now - self._physics_s) / TIME_QUANTUM_S)
+        if ticks <= 0:
+            return
+        self._physics_s += ticks * TIME_QUANTUM_S
+        full, rest = divmod(ticks, self._substep_ticks)
+        advance = self.axis.advance
+        for _ in range(full):
+            advance(self._substep_s)
+        for bit, piece_s in self._pieces:
+            if rest & bit:
+                advance(piece_s)
 
     def _torque_allowed(self) -> bool:
         return self.sm.state == State402.OPERATION_ENABLED and self.od.values[MODE] == MODE_CST
@@ -436,6 +460,14 @@ class Cia402Drive:
         v[ERROR_REGISTER] = int(v[ERROR_REGISTER]) | _ERR_GENERIC | _ERR_COMMUNICATION
         self._emcy(code)
         self._connection_aborted(code)
+
+    def internal_error(self) -> None:
+        """A handler raised (a bug, or the plant failed): EMCY 0x6100 and fault, as a drive would."""
+        v = self.od.values
+        v[ERROR_REGISTER] = int(v[ERROR_REGISTER]) | _ERR_GENERIC
+        self.axis.torque_enabled = False
+        self._emcy(INTERNAL_SOFTWARE_ERROR)
+        self._fault(INTERNAL_SOFTWARE_ERROR)
 
     def _emcy(self, code: int) -> None:
         if self.nmt_state == NmtState.STOPPED:

@@ -7,6 +7,7 @@ thread for real-time nodes (heartbeats, deadline monitoring) and optional traffi
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections.abc import Sequence
@@ -17,6 +18,8 @@ import can
 from hil.can402.drive import Cia402Drive
 from hil.can402.inproc import InProcessBus
 from hil.servo import ServoAxis
+
+log = logging.getLogger(__name__)
 
 
 class _Dispatch(can.Listener):
@@ -44,6 +47,7 @@ class DriveHost:
         self.send_timeout_s = send_timeout_s
         self.send_errors = 0
         self.bus_errors = 0
+        self.handler_errors = 0
         self.nodes: list[Cia402Drive] = []
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -91,15 +95,34 @@ class DriveHost:
         """Hand one received frame to every node (called from the Notifier thread)."""
         with self._lock:
             for node in self.nodes:
-                node.handle(msg)
+                try:
+                    node.handle(msg)
+                except Exception:  # a dead Notifier would silence every node: fault this one instead
+                    log.exception("can402 node %d failed on frame 0x%03X", node.node_id, msg.arbitration_id)
+                    self._internal_error(node)
             if self.loggers and not any(msg.arbitration_id in n.transmit_ids for n in self.nodes):
                 for logger in self.loggers:  # (own frames echoed back were logged when sent)
                     logger.on_message_received(msg)
 
+    def _internal_error(self, node: Cia402Drive) -> None:
+        self.handler_errors += 1
+        try:
+            node.internal_error()
+        except Exception:
+            log.exception("can402 node %d could not signal its internal error", node.node_id)
+
+    def _poll(self, node: Cia402Drive) -> float:
+        try:
+            return node.poll() - node.now()
+        except Exception:
+            log.exception("can402 node %d failed in its timers", node.node_id)
+            self._internal_error(node)
+            return 0.05
+
     def _run_timers(self) -> None:
         while not self._stop.is_set():
             with self._lock:
-                waits = [n.poll() - n.now() for n in self.nodes if not n.deterministic]
+                waits = [self._poll(n) for n in self.nodes if not n.deterministic]
             self._stop.wait(min(0.05, max(0.0005, min(waits, default=0.05))))
 
     def close(self) -> None:
