@@ -5,7 +5,8 @@ The station wraps its Zenoh subscriber callback: `buf.push(sample.payload.to_byt
 timestamps are time.time_ns() (CLOCK_REALTIME) so that they compare across hosts; across hosts the
 clocks must be synchronised (PTP/chrony), and `clock_offset_ns()` reports min(received - sent) over
 a sliding window: the receiver-minus-sender clock offset plus the smallest network latency.
-A sample that arrives after its release time is delivered at once and counted as late.
+A sample that arrives after its release time is delivered at once and counted as late; one whose
+send time cannot be read (sent_at_ns raises) is dropped and counted as malformed.
 """
 
 from __future__ import annotations
@@ -60,6 +61,7 @@ class PlayoutBuffer:
         self.delivered = 0
         self.late = 0
         self.dropped_at_bound = 0
+        self.malformed = 0
         self.applied = Window()  # deliver wall time - send time, ns
         self.transit = Window()  # receive wall time - send time, ns (network + clock offset)
         self._window_ns = int(offset_window_s * 1e9 / 2)
@@ -82,7 +84,11 @@ class PlayoutBuffer:
     def push(self, payload: bytes, received_ns: int | None = None) -> None:
         """Accept one sample; received_ns is its arrival time on time.time_ns() (default: now)."""
         wall_now, mono_now = time.time_ns(), time.monotonic_ns()
-        sent_ns = self._sent_at_ns(payload)
+        try:
+            sent_ns = self._sent_at_ns(payload)
+        except Exception:  # the caller's decoder (e.g. hil.wire.send_time_ns) refused it
+            self.malformed += 1
+            return
         transit_ns = (wall_now if received_ns is None else received_ns) - sent_ns
         with self._lock:
             self.received += 1
@@ -128,7 +134,8 @@ class PlayoutBuffer:
         return {
             "params": self.link.params.as_dict(),
             "counts": {**self.link.counts, "received": self.received, "delivered": self.delivered,
-                       "late": self.late, "dropped_at_bound": self.dropped_at_bound, "held": self._held},
+                       "late": self.late, "dropped_at_bound": self.dropped_at_bound, "malformed": self.malformed,
+                       "held": self._held},
             "bound_samples": self.bound(),
             "applied_delay": self.applied.summary_ms(),
             "transit": self.transit.summary_ms(),

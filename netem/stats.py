@@ -11,7 +11,7 @@ import numpy as np
 class Window:
     """The last `maxlen` values (ns), with a total count; thread safe enough for one writer."""
 
-    def __init__(self, maxlen: int = 200_000) -> None:
+    def __init__(self, maxlen: int = 65_536) -> None:
         self._values: deque[int] = deque(maxlen=maxlen)
         self.count = 0
 

@@ -136,3 +136,14 @@ def test_clock_offset_estimate_is_min_transit() -> None:
         buf.push(_payload(0, sent), received_ns=sent + extra_ms * 1_000_000)
     assert buf.clock_offset_ns() == 5_000_000
     assert buf.stats()["clock_offset_estimate_ms"] == 5.0
+
+
+def test_payload_without_a_readable_send_time_is_dropped_and_counted() -> None:
+    sink = _Sink()
+    buf = PlayoutBuffer(0.0, sink, _sent)
+    buf.start()
+    buf.push(b"short")
+    buf.push(_payload(1, time.time_ns()))
+    sink.wait(1)
+    buf.stop()
+    assert [s for s, _, _ in sink.items] == [1] and buf.malformed == 1
