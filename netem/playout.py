@@ -142,3 +142,24 @@ class PlayoutBuffer:
             "clock_offset_estimate_ms": None if offset is None else round(offset / 1e6, 4),
             "release_lateness": self._release.lateness.summary_ms(),
         }
+
+
+class PlayoutHook:
+    """A receive hook of the `intercept(deliver) -> push` shape (hil.link.PeerLink's `intercept`):
+    called with the link's deliver, it builds and starts a PlayoutBuffer and returns its push."""
+
+    def __init__(self, model: Link | float, sent_at_ns: Callable[[bytes], int], **options: Any) -> None:
+        self._model = model
+        self._sent_at_ns = sent_at_ns
+        self._options = options
+        self.buffer: PlayoutBuffer | None = None
+
+    def __call__(self, deliver: Callable[[bytes], None]) -> Callable[[bytes, int], None]:
+        self.buffer = PlayoutBuffer(self._model, deliver, self._sent_at_ns, **self._options)
+        self.buffer.start()
+        return self.buffer.push
+
+    def stop(self) -> None:
+        """Stop the buffer (after closing the link)."""
+        if self.buffer is not None:
+            self.buffer.stop()

@@ -147,3 +147,15 @@ def test_payload_without_a_readable_send_time_is_dropped_and_counted() -> None:
     sink.wait(1)
     buf.stop()
     assert [s for s, _, _ in sink.items] == [1] and buf.malformed == 1
+
+
+def test_hook_has_the_intercept_shape() -> None:
+    from netem.playout import PlayoutHook
+
+    sink = _Sink()
+    hook = PlayoutHook(0.01, _sent)
+    push = hook(sink)  # what PeerLink does with intercept(inbox.deliver)
+    push(_payload(3, time.time_ns()), time.time_ns())
+    sink.wait(1)
+    hook.stop()
+    assert [s for s, _, _ in sink.items] == [3] and hook.buffer is not None and hook.buffer.delivered == 1
