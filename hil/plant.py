@@ -8,6 +8,7 @@ actuator force u (N), the world advances in time, and the drive samples position
 
 from __future__ import annotations
 
+import cmath
 import math
 from dataclasses import dataclass
 from typing import Protocol
@@ -77,6 +78,35 @@ def _expm2(a: tuple[float, float, float, float], dt: float) -> tuple[float, ...]
     return (*phi, *gam)
 
 
+def _zoh_closed_form(k: float, c: float, dt: float) -> tuple[float, ...] | None:
+    """exp(A dt) and int_0^dt exp(A s) ds e2 for A = [[0, 1], [-k, -c]], by Putzer's formula.
+
+    Returns (phi00, phi01, phi10, phi11, gam0, gam1), or None when the two eigenvalues are too close
+    for the formula to be accurate (then the series is used).
+    """
+    disc = cmath.sqrt(c * c - 4.0 * k)
+    l1, l2 = 0.5 * (-c + disc), 0.5 * (-c - disc)
+    d = l1 - l2
+    if abs(d) * dt < 1e-4:
+        return None
+    e1, e2 = cmath.exp(l1 * dt), cmath.exp(l2 * dt)
+    f0 = (l1 * e2 - l2 * e1) / d  # exp(A dt) = f0 I + f1 A
+    f1 = (e1 - e2) / d
+
+    def integral(lam: complex, e: complex) -> complex:  # int_0^dt exp(lam s) ds
+        x = lam * dt
+        if abs(x) < 1e-3:  # (e^x - 1) / lam without cancellation
+            return dt * (1.0 + x / 2.0 + x * x / 6.0 + x * x * x / 24.0 + x * x * x * x / 120.0)
+        return (e - 1.0) / lam
+
+    i1, i2 = integral(l1, e1), integral(l2, e2)
+    g0 = (l1 * i2 - l2 * i1) / d  # int exp(A s) ds = g0 I + g1 A
+    g1 = (i1 - i2) / d
+    phi = (f0, f1, -k * f1, f0 - c * f1)
+    gam = (g1, g0 - c * g1)  # (g0 I + g1 A) (0, 1)
+    return tuple(v.real for v in (*phi, *gam))
+
+
 class MassSpringDamper:
     """M a + B v + K x = F with F held over each step; integrated exactly (zero-order hold).
 
@@ -109,11 +139,14 @@ class MassSpringDamper:
     def _discretisation(self, dt_s: float) -> tuple[float, ...]:
         d = self._cache.get(dt_s)
         if d is None:
-            a = (0.0, 1.0, -self.stiffness_npm / self.mass_kg, -self.damping_nspm / self.mass_kg)
-            p00, p01, p10, p11, _g00, g01, _g10, g11 = _expm2(a, dt_s)
-            # input matrix is (0, 1/M): only the second column of gam is used
-            d = (p00, p01, p10, p11, g01 / self.mass_kg, g11 / self.mass_kg)
-            if len(self._cache) > 64:
+            k, c, m = self.stiffness_npm / self.mass_kg, self.damping_nspm / self.mass_kg, self.mass_kg
+            closed = _zoh_closed_form(k, c, dt_s)
+            if closed is None:
+                p00, p01, p10, p11, _g00, g01, _g10, g11 = _expm2((0.0, 1.0, -k, -c), dt_s)
+                closed = (p00, p01, p10, p11, g01, g11)
+            # input matrix is (0, 1/M)
+            d = (*closed[:4], closed[4] / m, closed[5] / m)
+            if len(self._cache) > 64:  # real-time drives advance by ever-different steps
                 self._cache.clear()
             self._cache[dt_s] = d
         return d

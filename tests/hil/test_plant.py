@@ -44,3 +44,20 @@ def test_acceleration():
 def test_impedance_validation(kw):
     with pytest.raises(ValueError):
         Impedance(**kw)
+
+
+@pytest.mark.parametrize(
+    ("m", "b", "k"),
+    [(1.1, 1.6, 3.0), (6.0, 11.5, 50.0), (2.0, 3.0, 0.0), (1.0, 2.0, 1.0), (1.0, 2.0 + 1e-7, 1.0), (1.0, 100.0, 1.0)],
+)
+def test_closed_form_discretisation_matches_the_series(m, b, k):
+    """Underdamped, overdamped, no spring, critically damped and nearly so: both methods agree."""
+    from hil.plant import _expm2, _zoh_closed_form
+
+    for dt in (1e-4, 1.003e-3, 0.02):
+        series = _expm2((0.0, 1.0, -k / m, -b / m), dt)
+        expected = (*series[:4], series[5], series[7])
+        closed = _zoh_closed_form(k / m, b / m, dt)
+        if closed is None:  # nearly repeated eigenvalues: the series is used, nothing to compare
+            continue
+        assert closed == pytest.approx(expected, rel=1e-9, abs=1e-15)
