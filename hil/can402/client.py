@@ -2,8 +2,10 @@
 
 `setup()` configures the drive over SDO (CST mode, max torque, heartbeats, deadline, the 1 kHz
 process image), starts it and walks the CiA 402 state machine to operation enabled. Each cycle,
-`sync()` sends SYNC and waits for this cycle's TPDOs, and `send_torque()` sends the RPDO the drive
-applies at the next SYNC (one cycle of actuation delay, DESIGN.md section 3). The client reads the
+`sync()` sends SYNC and waits for this cycle's TPDOs, and `send_torque()` sets the target torque the
+drive applies at the next SYNC (one cycle of actuation delay, DESIGN.md section 3). Its RPDO goes on
+the bus right before that SYNC, so the drive handles both in one wake-up; if send_torque() was not
+called in a cycle, no RPDO is sent (and the drive's RPDO deadline monitoring sees it). The client reads the
 bus itself, in the caller's thread: EMCYs and heartbeats are handled while it waits.
 """
 
@@ -152,6 +154,9 @@ class DriveClient:
         self._torque_permille = 0
         self._last_state: State402 | None = None
         self._closed = False
+        self._rpdo_due = False
+        self._late = True  # drain what came before the first cycle
+        self._rpdo_msg = can.Message(arbitration_id=RPDO_BASES[0] + node_id, data=bytes(4), is_extended_id=False)
         self._sync_msg = can.Message(arbitration_id=SYNC_ID, data=b"", is_extended_id=False)
         self._heartbeat_msg = can.Message(
             arbitration_id=HEARTBEAT_BASE + client_node_id, data=bytes([NmtState.OPERATIONAL]), is_extended_id=False
@@ -170,15 +175,15 @@ class DriveClient:
             return
         cob = msg.arbitration_id
         data = msg.data
-        if cob == self._tpdo1_id:
+        if cob == self._tpdo2_id:
+            if len(data) >= self.tpdo2.size:
+                self._raw2 = self.tpdo2.struct.unpack_from(data)  # type: ignore[assignment]
+                self._got.add(cob)
+        elif cob == self._tpdo1_id:
             if len(data) >= self.tpdo1.size:
                 self._raw1 = self.tpdo1.struct.unpack_from(data)  # type: ignore[assignment]
                 self._got.add(cob)
                 self._track_state(self._raw1[0])
-        elif cob == self._tpdo2_id:
-            if len(data) >= self.tpdo2.size:
-                self._raw2 = self.tpdo2.struct.unpack_from(data)  # type: ignore[assignment]
-                self._got.add(cob)
         elif cob == SDO_TX_BASE + self.node_id:
             self._sdo_response = bytes(data).ljust(8, b"\0")
         elif cob == EMCY_BASE + self.node_id:
@@ -309,15 +314,29 @@ class DriveClient:
 
     def sync(self) -> Feedback:
         """Send SYNC and wait (up to feedback_timeout_s) for this cycle's TPDOs; return them in SI."""
-        while (msg := self.bus.recv(0.0)) is not None:
-            if msg.arbitration_id in (self._tpdo1_id, self._tpdo2_id):
-                self.stale_frames += 1
-            self._dispatch(msg)
-        self._got.clear()
+        if self._late:  # TPDOs of a timed-out cycle may still come: drop them, not take them as ours
+            while (msg := self.bus.recv(0.0)) is not None:
+                if msg.arbitration_id in (self._tpdo1_id, self._tpdo2_id):
+                    self.stale_frames += 1
+                self._dispatch(msg)
+        got = self._got
+        got.clear()
         if self.produce_heartbeat and self.cycle % self._heartbeat_every == 0:
             self._send(self._heartbeat_msg)
+        if self._rpdo_due:
+            self._send_rpdo()
         self._send(self._sync_msg)
-        complete = self._wait(lambda: len(self._got) == 2, self.feedback_timeout_s)
+        deadline = time.monotonic() + self.feedback_timeout_s
+        recv, dispatch = self.bus.recv, self._dispatch
+        while len(got) < 2:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            msg = recv(remaining)
+            if msg is not None:
+                dispatch(msg)
+        complete = len(got) == 2
+        self._late = not complete
         if not complete:
             self.missed_feedback += 1
         sc = self.scaling
@@ -337,14 +356,16 @@ class DriveClient:
         return fb
 
     def send_torque(self, force_n: float) -> int:
-        """Send RPDO1 (controlword, target torque) for the next SYNC; returns the per mille sent."""
+        """Set the actuator force (N) for the next SYNC (RPDO1 goes out right before it in sync());
+        returns the target torque in per mille, as sent."""
         self._torque_permille = self.scaling.torque_permille(force_n)
-        self._send_rpdo()
+        self._rpdo_due = True
         return self._torque_permille
 
     def _send_rpdo(self) -> None:
-        data = self.rpdo1.struct.pack(self._controlword, self._torque_permille)
-        self._send(can.Message(arbitration_id=RPDO_BASES[0] + self.node_id, data=data, is_extended_id=False))
+        self._rpdo_due = False
+        self._rpdo_msg.data = bytearray(self.rpdo1.struct.pack(self._controlword, self._torque_permille))
+        self._send(self._rpdo_msg)
 
     def shutdown(self) -> None:
         """Torque zero, then switch on disabled; stop the drive's monitoring of this client. Idempotent."""

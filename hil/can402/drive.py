@@ -176,6 +176,7 @@ class Cia402Drive:
         self.od.reset(0x1000, 0x1FFF)
         self.nmt_state = NmtState.PRE_OPERATIONAL
         self._next_heartbeat_s = self.now()
+        self._heartbeat_period_s = int(self.od.values[(0x1017, 0)]) / 1000.0
         self._rebuild()
         self._transmit(HEARTBEAT_BASE + self.node_id, b"\x00")  # boot-up
 
@@ -516,7 +517,7 @@ class Cia402Drive:
                     self._communication_loss(EmcyCode.RPDO_TIMEOUT)
                 else:
                     next_due = min(next_due, r.last_rx_s + r.deadline_s)
-        period = int(self.od.values[(0x1017, 0)]) / 1000.0
+        period = self._heartbeat_period_s
         if period > 0:
             if now >= self._next_heartbeat_s:
                 self._transmit(HEARTBEAT_BASE + self.node_id, bytes([self.nmt_state]))
@@ -551,6 +552,9 @@ class Cia402Drive:
     def _write(self, key: tuple[int, int], value: Value) -> None:
         """Store a value written by SDO or RPDO, with the object's own rules (SdoAbort to refuse)."""
         v = self.od.values
+        if key == TARGET_TORQUE:  # the hot path: every cycle, any value is valid
+            v[key] = value
+            return
         index, sub = key
         if key == CONTROLWORD:
             v[key] = value
@@ -576,7 +580,9 @@ class Cia402Drive:
                 if s != sub and producer and other & 0xFFFF and (other >> 16) & 0xFF == producer:
                     raise SdoAbort(SdoAbortCode.PARAMETER_INCOMPATIBLE)
         v[key] = value
-        if 0x1000 <= index < 0x2000 and index not in (0x1003, 0x1006, 0x1017):
+        if index == 0x1017:
+            self._heartbeat_period_s = int(value) / 1000.0
+        elif 0x1000 <= index < 0x2000 and index not in (0x1003, 0x1006):
             self._rebuild()
 
     def _clear_errors(self) -> None:

@@ -57,7 +57,7 @@ class DriveHost:
         if isinstance(bus, InProcessBus):
             bus.set_handler(self.dispatch)
         else:
-            self._notifier = can.Notifier(bus, [_Dispatch(self)], timeout=0.02)
+            self._notifier = can.Notifier(bus, [_Dispatch(self)], timeout=0.05)
 
     def add_drive(
         self,

@@ -53,7 +53,8 @@ def test_traffic_logged_in_python_can_formats(tmp_path, suffix: str) -> None:
     frames = list(can.LogReader(str(path)))
     ids = [m.arbitration_id for m in frames]
     assert ids.count(0x080) == 10 and ids.count(0x185) == 10 and ids.count(0x285) == 10
-    assert ids.count(0x205) == 10 and ids[0] == 0x705  # boot-up first
+    assert ids.count(0x205) == 9  # the 10th command would go out with the next SYNC
+    assert ids[0] == 0x705  # boot-up first
     assert all(len(m.data) == 8 for m in frames if m.arbitration_id == 0x185)
 
 
