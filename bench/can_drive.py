@@ -97,6 +97,51 @@ def bench_virtual(seconds: float) -> dict[str, object]:
     return r
 
 
+def bench_floor(seconds: float) -> dict[str, object]:
+    """The same four frames per cycle between a bare python-can echo (Notifier) and a bare loop:
+    what python-can's virtual bus and two threads cost before any CANopen logic."""
+    a = can.Bus(channel="bench-can-floor", interface="virtual")
+    b = can.Bus(channel="bench-can-floor", interface="virtual")
+    t1 = can.Message(arbitration_id=0x185, data=bytes(8), is_extended_id=False)
+    t2 = can.Message(arbitration_id=0x285, data=bytes(8), is_extended_id=False)
+
+    class Echo(can.Listener):
+        def on_message_received(self, msg: can.Message) -> None:
+            if msg.arbitration_id == 0x080:
+                b.send(t1)
+                b.send(t2)
+
+    notifier = can.Notifier(b, [Echo()], timeout=0.05)
+    sync = can.Message(arbitration_id=0x080, data=b"", is_extended_id=False)
+    rpdo = can.Message(arbitration_id=0x205, data=bytes(4), is_extended_id=False)
+    n = int(seconds * 1000)
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    next_t = wall0
+    for _ in range(n):
+        a.send(rpdo)
+        a.send(sync)
+        a.recv(1.0)
+        a.recv(1.0)
+        next_t += 1e-3
+        delay = next_t - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+    wall = time.perf_counter() - wall0
+    cpu = time.process_time() - cpu0
+    notifier.stop()
+    a.shutdown()
+    b.shutdown()
+    return {"cpu_percent": 100.0 * cpu / wall}
+
+
+def _median_run(fn, seconds: float, repeats: int) -> dict[str, object]:
+    """Run repeats times; keep the run with the median CPU, and list every run's CPU."""
+    runs = sorted((fn(seconds) for _ in range(repeats)), key=lambda r: r.get("cpu_percent_drive_plus_client", 0.0))
+    best = runs[len(runs) // 2]
+    best["cpu_percent_runs"] = [r.get("cpu_percent_drive_plus_client") for r in runs]
+    return best
+
+
 def bench_udp_inner(seconds: float) -> dict[str, object]:
     """Inside the namespace: start the drive process, run the client here, measure both."""
     bus = can.Bus(interface="udp_multicast", channel=UDP_GROUP)
@@ -223,6 +268,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=5.0, help="length of each 1 kHz run (s)")
     ap.add_argument("--interfaces", default="virtual,udp_multicast")
+    ap.add_argument("--repeats", type=int, default=3, help="runs per interface (the median CPU run is shown)")
     ap.add_argument("--inner-udp", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     _timerslack_1ns()
@@ -231,7 +277,9 @@ def main() -> None:
         return
     out: dict[str, object] = {"load_avg_1min_before": os.getloadavg()[0], "cpu_count": os.cpu_count()}
     for interface in args.interfaces.split(","):
-        out[interface] = bench_virtual(args.seconds) if interface == "virtual" else bench_udp(args.seconds)
+        fn = bench_virtual if interface == "virtual" else bench_udp
+        out[interface] = _median_run(fn, args.seconds, args.repeats)
+    out["python_can_virtual_floor"] = bench_floor(args.seconds)
     out["bus_load_1mbit"] = bus_load()
     print(json.dumps(out, indent=2))
 

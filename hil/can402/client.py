@@ -38,6 +38,7 @@ from hil.can402.protocol import (
     TPDO_BASES,
     NmtCommand,
     NmtState,
+    SdoAbort,
     SdoAbortCode,
     State402,
     decode_statusword,
@@ -50,6 +51,10 @@ RPDO1 = (Field(0x6040, 0, "H"), Field(0x6071, 0, "h"))
 TPDO1 = (Field(0x6041, 0, "H"), Field(0x6064, 0, "i"), Field(0x6077, 0, "h"))
 TPDO2_VELOCITY = Field(0x606C, 0, "i")
 EMULATED_FORCE_SENSOR = Field(0x2401, 0, "i")
+
+
+# aborts meaning "this drive has no such object": optional objects are then skipped
+_ABSENT = (SdoAbortCode.NO_OBJECT, SdoAbortCode.NO_SUBINDEX, SdoAbortCode.UNSUPPORTED_ACCESS, SdoAbortCode.READ_ONLY)
 
 
 class DriveError(Exception):
@@ -145,6 +150,7 @@ class DriveClient:
         self.stale_frames = 0  # TPDOs that arrived after their cycle's timeout
         self.fault_count = 0  # entries into fault seen in the statusword
         self.drive_nmt_state: NmtState | None = None
+        self.unsupported: list[tuple[int, int]] = []  # optional objects the drive refused in setup()
         self.cycle = 0
         self._sdo_response: bytes | None = None
         self._got: set[int] = set()
@@ -247,12 +253,21 @@ class DriveClient:
         w(comm, 1, cob_id | PDO_NOT_VALID, "I")
         w(comm, 2, 1, "B")  # synchronous, every SYNC
         if deadline_ms:
-            w(comm, 5, deadline_ms, "H")
+            self._optional(comm, 5, deadline_ms, "H")
         w(mapping, 0, 0, "B")
         for sub, f in enumerate(fields, start=1):
             w(mapping, sub, f.mapping, "I")
         w(mapping, 0, len(fields), "B")
         w(comm, 1, cob_id, "I")
+
+    def _optional(self, index: int, subindex: int, value: int, fmt: str) -> None:
+        """Write an object a drive may lack (monitoring, cycle period); record it in `unsupported`."""
+        try:
+            self.sdo.write(index, subindex, value, fmt)
+        except SdoAbort as exc:
+            if exc.code not in _ABSENT:
+                raise
+            self.unsupported.append((index, subindex))
 
     def _disable_pdo(self, comm: int) -> None:
         cob = self.sdo.read(comm, 1, "I")
@@ -271,15 +286,15 @@ class DriveClient:
         w(0x6071, 0, 0, "h")
         w(0x6060, 0, MODE_CST, "b")
         w(0x6072, 0, self.scaling.max_torque_permille, "H")
-        w(0x6007, 0, self.abort_option, "h")
-        w(0x1006, 0, round(self.cycle_period_s * 1e6), "I")
+        self._optional(0x6007, 0, self.abort_option, "h")
+        self._optional(0x1006, 0, round(self.cycle_period_s * 1e6), "I")
         w(0x1017, 0, round(self.drive_heartbeat_s * 1000), "H")
         self._map_pdo(0x1400, 0x1600, RPDO_BASES[0] + n, RPDO1, round(self.rpdo_deadline_s * 1000))
         self._map_pdo(0x1800, 0x1A00, TPDO_BASES[0] + n, TPDO1, 0)
         self._map_pdo(0x1801, 0x1A01, TPDO_BASES[1] + n, self.tpdo2.fields, 0)
         for comm in (0x1401, 0x1402, 0x1403, 0x1802, 0x1803):
             self._disable_pdo(comm)
-        w(0x1016, 1, self.client_node_id << 16 | round(self.heartbeat_timeout_s * 1000), "I")
+        self._optional(0x1016, 1, self.client_node_id << 16 | round(self.heartbeat_timeout_s * 1000), "I")
         self.nmt(NmtCommand.START)
         self.enable()
 
@@ -377,7 +392,8 @@ class DriveClient:
         self._send_rpdo()
         self.sdo.write(0x6071, 0, 0, "h")
         self.sdo.write(0x6040, 0, CW_DISABLE_VOLTAGE, "H")
-        self.sdo.write(0x1016, 1, 0, "I")
+        if (0x1016, 1) not in self.unsupported:
+            self.sdo.write(0x1016, 1, 0, "I")
         self.nmt(NmtCommand.ENTER_PRE_OPERATIONAL)
         if self.state != State402.SWITCH_ON_DISABLED:
             raise DriveError(f"node {self.node_id} did not reach switch on disabled")

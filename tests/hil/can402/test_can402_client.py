@@ -108,3 +108,15 @@ def test_invalid_ids_refused() -> None:
         DriveClient(None, 0, DriveScaling())  # type: ignore[arg-type]
     with pytest.raises(ValueError):
         DriveClient(None, 5, DriveScaling(), client_node_id=5)  # type: ignore[arg-type]
+
+
+@pytest.mark.virtual_only
+def test_optional_objects_a_drive_lacks_are_skipped(rig) -> None:
+    entries = rig.drive.od.entries
+    del entries[(0x1016, 1)], entries[(0x1400, 5)], entries[(0x6007, 0)]
+    c = rig.client()
+    c.setup()
+    assert c.unsupported == [(0x6007, 0), (0x1400, 5), (0x1016, 1)]
+    assert c.sync().state == State402.OPERATION_ENABLED
+    c.shutdown()
+    assert c.state == State402.SWITCH_ON_DISABLED

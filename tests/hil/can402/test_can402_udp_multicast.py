@@ -71,7 +71,9 @@ def test_scenarios_on_udp_multicast(netns: str, tmp_path: Path) -> None:
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
     assert counts["failures"] == counts["errors"] == 0
     skipped = [c.get("name") for c in suite.iter("testcase") if c.find("skipped") is not None]
-    assert all(name.startswith("test_real_time_drive_advances") for name in skipped), skipped
+    virtual_only = {"test_real_time_drive_advances_by_elapsed_time_in_substeps",
+                    "test_optional_objects_a_drive_lacks_are_skipped"}  # fmt: skip
+    assert set(skipped) <= virtual_only, skipped
     assert counts["tests"] - counts["skipped"] >= 80, counts
 
 
