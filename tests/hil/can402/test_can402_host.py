@@ -9,7 +9,8 @@ import can
 import pytest
 
 from hil.can402 import DriveClient, DriveHost, EmulatedDrive
-from hil.can402.protocol import EmcyCode, NmtCommand, State402
+from hil.can402.decode import describe
+from hil.can402.protocol import EmcyCode, NmtCommand, SdoAbort, State402
 from hil.servo import ServoAxis
 from teleop.drive_cmd import build_axis
 
@@ -121,3 +122,28 @@ def test_real_time_heartbeat_production_and_loss_without_sync(make_rig) -> None:
         assert deadline_sdo < 1000
     if rig.drive is not None:
         assert rig.drive.state == State402.FAULT
+
+
+def test_logged_traffic_decodes_in_canopen_terms(tmp_path) -> None:
+    path = tmp_path / "trace.blf"
+    axis = build_axis("slave")
+    with EmulatedDrive("can402-host-decode", 5, axis, deterministic=True, log_path=path):
+        bus = can.Bus(channel="can402-host-decode", interface="virtual")
+        try:
+            c = DriveClient(bus, 5, axis.scaling, feedback_timeout_s=2.0)
+            c.setup()
+            for _ in range(3):
+                c.sync()
+                c.send_torque(5.0)
+            with pytest.raises(SdoAbort):
+                c.sdo.read(0x5555, 0, "I")
+            c.shutdown()
+        finally:
+            bus.shutdown()
+    lines = [describe(m) for m in can.LogReader(str(path))]
+    assert lines[0] == "heartbeat node 5 BOOT_UP"
+    assert "NMT START node 5" in lines
+    assert "RPDO1 node 5 controlword 15 target_torque 100" in lines
+    assert any(line.startswith("TPDO1 node 5 statusword 567 position 0 torque 0 (OPERATION_ENABLED)") for line in lines)
+    assert "SDO response node 5 ABORT 0x5555:00 0x06020000 NO_OBJECT" in lines
+    assert lines.count("SYNC") == 3
