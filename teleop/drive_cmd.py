@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import signal
 import sys
@@ -34,14 +35,18 @@ def node_id(text: str) -> int:
     return value
 
 
-def build_axis(side: str, force_noise_std_n: float = 0.0, seed: int = 0) -> ServoAxis:
-    """The paper's world for a side behind the suggested drive scaling."""
+def build_axis(
+    side: str, force_noise_std_n: float = 0.0, seed: int = 0, **scaling_overrides: float
+) -> ServoAxis:
+    """The paper's world for a side behind the suggested drive scaling (fields of DriveScaling
+    given in scaling_overrides replace the defaults, e.g. increments_per_m=2e5)."""
     if side == "master":
         world = DeviceHandWorld(Impedance(0.1, 0.6), Impedance(1.0, 1.0, 3.0), PulseProfile())
         scaling = DriveScaling(rated_force_n=10.0)
     else:
         world = RobotEnvironmentWorld(Impedance(5.0, 1.5), Impedance(1.0, 10.0, 50.0))
         scaling = DriveScaling(rated_force_n=50.0)
+    scaling = dataclasses.replace(scaling, **scaling_overrides)
     return ServoAxis(world, scaling, force_noise_std_n=force_noise_std_n, seed=seed)
 
 
@@ -59,6 +64,9 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--period", type=positive_float, default=1e-3, help="nominal SYNC period (s)")
     p.add_argument("--force-noise", type=non_negative_float, default=0.0, help="force sensor noise std (N)")
     p.add_argument("--seed", type=int, default=0, help="force sensor noise seed")
+    p.add_argument("--increments-per-m", type=positive_float, default=None, help="encoder resolution (1/m)")
+    p.add_argument("--force-resolution", type=positive_float, default=None, help="force sensor count (N)")
+    p.add_argument("--rated-force", type=positive_float, default=None, help="0x6076: force of 1000 per mille (N)")
     p.add_argument("--log", type=Path, default=None, help="log CAN traffic to this .asc/.blf/.log file")
     p.set_defaults(run=run)
 
@@ -75,6 +83,15 @@ def _open_bus(interface: str, channel: str | None) -> can.BusABC:
         raise UsageError(f"cannot open {interface} channel {channel}: {exc}") from None
 
 
+def _scaling_overrides(args: argparse.Namespace) -> dict[str, float]:
+    given = {
+        "increments_per_m": args.increments_per_m,
+        "force_resolution_n": args.force_resolution,
+        "rated_force_n": args.rated_force,
+    }
+    return {k: v for k, v in given.items() if v is not None}
+
+
 def run(args: argparse.Namespace) -> int:
     if args.log is not None and args.log.suffix.lower() not in can.io.MESSAGE_WRITERS:
         raise UsageError(f"--log: unsupported file type {args.log.suffix!r} (use .asc, .blf, .log, .csv)")
@@ -86,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
         drive = EmulatedDrive(
             bus,
             args.node_id,
-            build_axis(args.side, args.force_noise, args.seed),
+            build_axis(args.side, args.force_noise, args.seed, **_scaling_overrides(args)),
             deterministic=args.deterministic,
             nominal_period_s=args.period,
             log_path=args.log,

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from teleop.cli import build_parser
+from teleop.drive_cmd import build_axis
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -54,6 +55,16 @@ def test_user_mistakes_are_one_line(argv: list[str], message: str) -> None:
     assert run.returncode == 2
     assert len(run.stderr.strip().splitlines()) == 1 and message in run.stderr
     assert run.stderr.startswith("teleop drive: error:")
+
+
+def test_resolution_and_noise_are_parameters() -> None:
+    axis = build_axis("master", force_noise_std_n=0.5, seed=3, increments_per_m=2e5, force_resolution_n=0.01)
+    assert axis.scaling.increments_per_m == 2e5 and axis.scaling.force_resolution_n == 0.01
+    assert axis.scaling.rated_force_n == 10.0 and axis.force_noise_std_n == 0.5
+    again = build_axis("master", force_noise_std_n=0.5, seed=3)
+    other = build_axis("master", force_noise_std_n=0.5, seed=4)
+    a, b, c = (x.sample().force_counts for x in (build_axis("master", 0.5, 3), again, other))
+    assert a == b != c  # seeded
 
 
 def test_registered_in_teleop() -> None:
