@@ -76,22 +76,23 @@ def test_watchdog_holds_then_resumes_after_master_restart(launcher, tmp_path):
 
 
 def test_malformed_and_replayed_messages_are_dropped_and_counted(launcher, tmp_path):
-    port = launcher.free_port()
+    port, intruder_port = launcher.free_port(), launcher.free_port()
     prefix = f"test/{port}"
     common = ["--prefix", prefix]
+    key = wire.state_key(prefix, "master")
+    captured: list[bytes] = []
+    # the intruder is a peer that both stations' network reaches: it hears the master, talks to the slave
+    session = open_session(listen=[f"tcp/127.0.0.1:{intruder_port}"], connect=[f"tcp/127.0.0.1:{port}"])
+    sub = session.declare_subscriber(key, lambda s: captured.append(bytes(s.payload.to_bytes())))
     slave = launcher.start(
         "slave", "slave_station", "--listen", f"tcp/127.0.0.1:{port}", "--duration", "6",
         "--out", str(tmp_path / "s"), *common,
     )  # fmt: skip
     master = launcher.start(
-        "master", "master_station", "--connect", f"tcp/127.0.0.1:{port}", "--duration", "5",
-        "--out", str(tmp_path / "m"), *common,
+        "master", "master_station", "--connect", f"tcp/127.0.0.1:{port}",
+        "--connect", f"tcp/127.0.0.1:{intruder_port}", "--duration", "5", "--out", str(tmp_path / "m"), *common,
     )  # fmt: skip
-    key = wire.state_key(prefix, "master")
-    captured: list[bytes] = []
-    session = open_session(connect=[f"tcp/127.0.0.1:{port}"])
     try:
-        sub = session.declare_subscriber(key, lambda s: captured.append(bytes(s.payload.to_bytes())))
         wait_for(tmp_path / "m" / "master_trace.arrows")
         time.sleep(1.0)
         sub.undeclare()
