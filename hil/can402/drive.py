@@ -31,6 +31,7 @@ from hil.can402.protocol import (
     PDO_NOT_VALID,
     SDO_RX_BASE,
     SDO_TX_BASE,
+    SW_FOLLOWING,
     SW_INTERNAL_LIMIT,
     EmcyCode,
     NmtCommand,
@@ -281,6 +282,7 @@ class Cia402Drive:
         for r in self._rpdos:
             if r is not None:
                 r.last_rx_s = None  # deadline monitoring restarts with the next RPDO
+                r.pending = None
         if command == NmtCommand.START:
             self.nmt_state = NmtState.OPERATIONAL
         elif command == NmtCommand.STOP:
@@ -432,7 +434,11 @@ class Cia402Drive:
 
     def _refresh_status(self) -> None:
         v = self.od.values
-        v[STATUSWORD] = self.sm.statusword_bits | (SW_INTERNAL_LIMIT if self._limited else 0)
+        v[STATUSWORD] = (
+            self.sm.statusword_bits
+            | (SW_INTERNAL_LIMIT if self._limited else 0)
+            | (SW_FOLLOWING if self.axis.torque_enabled else 0)
+        )
         v[MODE_DISPLAY] = v[MODE]
 
     def _fault(self, code: int) -> None:

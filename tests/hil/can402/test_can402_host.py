@@ -144,6 +144,8 @@ def test_logged_traffic_decodes_in_canopen_terms(tmp_path) -> None:
     assert lines[0] == "heartbeat node 5 BOOT_UP"
     assert "NMT START node 5" in lines
     assert "RPDO1 node 5 controlword 15 target_torque 100" in lines
-    assert any(line.startswith("TPDO1 node 5 statusword 567 position 0 torque 0 (OPERATION_ENABLED)") for line in lines)
+    # 0x1237: operation enabled (0x37), remote (bit 9), following the target torque (bit 12)
+    tpdo1 = "TPDO1 node 5 statusword 4663 position 0 torque 0 (OPERATION_ENABLED)"
+    assert any(line.startswith(tpdo1) for line in lines)
     assert "SDO response node 5 ABORT 0x5555:00 0x06020000 NO_OBJECT" in lines
     assert lines.count("SYNC") == 3

@@ -83,12 +83,12 @@ def test_torque_only_in_operation_enabled(rig) -> None:
         rig.send(0x080)
         statusword, position, torque = struct.unpack("<Hih", rig.expect(0x180 + n).data)
         assert (position, torque) == (0, 0)
-    assert statusword & 0x6F == 0x27
+    assert statusword & 0x6F == 0x27 and not statusword & 0x1000  # enabled, not following
     rig.sdo.write(0x6060, 0, 10, "b")
     for _ in range(2):
         rig.send(0x080)
         statusword, position, torque = struct.unpack("<Hih", rig.expect(0x180 + n).data)
-    assert torque == 800 and position > 0
+    assert torque == 800 and position > 0 and statusword & 0x1000
 
 
 def test_state_reported_each_cycle(rig) -> None:
