@@ -20,7 +20,7 @@ import sys
 import threading
 import time
 from array import array
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -42,6 +42,16 @@ from hil.zenoh_session import check_endpoint, open_session
 
 EXIT_NO_PEER = 3
 EXIT_DRIVE = 4
+
+
+class ReceiveHook(Protocol):
+    """A receive-side hook for the peer link (e.g. netem's playout buffer): PeerLink's `intercept`."""
+
+    def __call__(self, deliver: Callable[[bytes], None]) -> Callable[[bytes, int], None]: ...
+
+    def stats(self) -> dict[str, Any]: ...
+
+    def stop(self) -> None: ...
 
 
 class StationRole(Protocol):
@@ -79,6 +89,7 @@ class StationOptions:
     out_dir: Path
     config: str | None
     can_log: str | None
+    playout_delay_ms: float | None
 
 
 def build_parser(role: str) -> OneLineArgumentParser:
@@ -107,6 +118,10 @@ def build_parser(role: str) -> OneLineArgumentParser:
     p.add_argument("--peer-timeout", type=positive_float, default=60.0, metavar="S", help="wait for the peer (60)")
     p.add_argument("--out", metavar="DIR", default=".", help="directory for the trace and summary (.)")
     p.add_argument("--can-log", metavar="FILE", help="log the drive's CAN traffic (.asc or .blf)")
+    p.add_argument(
+        "--playout-delay-ms", type=non_negative_float, metavar="MS",
+        help="release each received state at its send time + MS (netem playout; needs synchronised clocks)",
+    )  # fmt: skip
     return p
 
 
@@ -137,6 +152,7 @@ def parse_options(role: str, argv: Sequence[str] | None) -> tuple[StationOptions
         out_dir=Path(args.out),
         config=args.config,
         can_log=args.can_log,
+        playout_delay_ms=args.playout_delay_ms,
     )
     return opts, args
 
@@ -176,8 +192,9 @@ def _log(role: str, text: str) -> None:
     sys.stderr.flush()
 
 
-def run_station(opts: StationOptions, role: StationRole) -> int:
-    """Run one station to its end; return the process exit code."""
+def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHook | None = None) -> int:
+    """Run one station to its end; return the process exit code. receive_hook sits between Zenoh and
+    the link's validation (the playout buffer of --playout-delay-ms)."""
     stop = threading.Event()
     loop_holder: list[CycleLoop] = []
 
@@ -194,7 +211,7 @@ def run_station(opts: StationOptions, role: StationRole) -> int:
         raise UsageError(f"cannot create --out {opts.out_dir}: {exc.strerror}") from None
     summary: dict[str, Any] = {"role": role.role, "rate_hz": role.rate_hz, "started_unix_s": time.time()}
     session = open_session(opts.listen, opts.connect, opts.zenoh_config, opts.expected_delay_ms)
-    link = PeerLink(session, role.role, prefix=opts.prefix)
+    link = PeerLink(session, role.role, prefix=opts.prefix, intercept=receive_hook)
     emulated: EmulatedDrive | None = None
     bus: can.BusABC | None = None
     client: DriveClient | None = None
@@ -242,6 +259,9 @@ def run_station(opts: StationOptions, role: StationRole) -> int:
             }
         summary["link"] = {**link.counters(), "peer_lost": link.peer_lost, "peer_appeared": link.peer_appeared}
         link.close()
+        if receive_hook is not None:
+            receive_hook.stop()
+            summary["playout"] = receive_hook.stats()
         session.close()
         if bus is not None:
             bus.shutdown()

@@ -23,6 +23,7 @@ from master_station.config import MasterStationConfig
 from master_station.controller import MasterController
 from master_station.operator import make_profile
 from master_station.world import DeviceHandWorld
+from netem.playout import playout_hook
 
 TRACE_COLUMNS = ("t", "x_m", "dx_m", "f_h", "u_m", "s_m", "x_s_rx", "f_e_rx", "rx_delay_ms", "slave_fresh")
 
@@ -86,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
         config: MasterStationConfig = load_role_config(MasterStationConfig, opts.config)
         if opts.rate_hz:
             config = dataclasses.replace(config, rate_hz=opts.rate_hz)
-        return run_station(opts, MasterRole(config))
+        return run_station(opts, MasterRole(config), playout_hook(opts.playout_delay_ms))
     except UsageError as exc:
         sys.stderr.write(f"master-station: error: {exc}\n")
         return 2

@@ -146,20 +146,40 @@ class PlayoutBuffer:
 
 class PlayoutHook:
     """A receive hook of the `intercept(deliver) -> push` shape (hil.link.PeerLink's `intercept`):
-    called with the link's deliver, it builds and starts a PlayoutBuffer and returns its push."""
+    each call (one per received stream: state, then status) builds and starts a PlayoutBuffer and
+    returns its push."""
 
     def __init__(self, model: Link | float, sent_at_ns: Callable[[bytes], int], **options: Any) -> None:
         self._model = model
         self._sent_at_ns = sent_at_ns
         self._options = options
-        self.buffer: PlayoutBuffer | None = None
+        self.buffers: list[PlayoutBuffer] = []
+
+    @property
+    def buffer(self) -> PlayoutBuffer | None:
+        """The first stream's buffer (PeerLink's state stream)."""
+        return self.buffers[0] if self.buffers else None
 
     def __call__(self, deliver: Callable[[bytes], None]) -> Callable[[bytes, int], None]:
-        self.buffer = PlayoutBuffer(self._model, deliver, self._sent_at_ns, **self._options)
-        self.buffer.start()
-        return self.buffer.push
+        buf = PlayoutBuffer(self._model, deliver, self._sent_at_ns, **self._options)
+        buf.start()
+        self.buffers.append(buf)
+        return buf.push
+
+    def stats(self) -> dict[str, Any]:
+        """The first stream's statistics (empty before any stream was attached)."""
+        return self.buffers[0].stats() if self.buffers else {}
 
     def stop(self) -> None:
-        """Stop the buffer (after closing the link)."""
-        if self.buffer is not None:
-            self.buffer.stop()
+        """Stop every buffer (after closing the link)."""
+        for buf in self.buffers:
+            buf.stop()
+
+
+def playout_hook(delay_ms: float | None) -> PlayoutHook | None:
+    """A station's receive hook for `--playout-delay-ms` (None: no playout), on the wire format's send time."""
+    if delay_ms is None:
+        return None
+    from hil.wire import send_time_ns
+
+    return PlayoutHook(delay_ms * 1e-3, send_time_ns)

@@ -18,6 +18,7 @@ from hil.cli_errors import UsageError
 from hil.link import PeerLink
 from hil.servo import ServoAxis
 from hil.station import DelayStats, load_role_config, parse_options, run_station
+from netem.playout import playout_hook
 from slave_station.config import SlaveStationConfig
 from slave_station.controller import SlaveController
 from slave_station.safe_hold import SafeHold
@@ -98,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
         config: SlaveStationConfig = load_role_config(SlaveStationConfig, opts.config)
         if opts.rate_hz:
             config = dataclasses.replace(config, rate_hz=opts.rate_hz)
-        return run_station(opts, SlaveRole(config))
+        return run_station(opts, SlaveRole(config), playout_hook(opts.playout_delay_ms))
     except UsageError as exc:
         sys.stderr.write(f"slave-station: error: {exc}\n")
         return 2

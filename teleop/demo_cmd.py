@@ -2,8 +2,10 @@
 
 Starts three processes: the netem proxy (the delay T in each direction), the slave station
 (listening) and the master station (connecting through the proxy), each with its emulated drive on
-a virtual CAN bus; runs the paper's scenario for --duration; then writes the run directory: each
-station's full-rate trace and summary, netem's statistics, `metrics.json` and the figures.
+an in-process CAN bus; with `--mechanism playout` there is no proxy: the master connects to the
+slave and each station's playout buffer releases the peer's states at their send time + T. Runs the
+paper's scenario for --duration, then writes the run directory: each station's full-rate trace and
+summary, netem's statistics, `metrics.json`, the figures and a Rerun recording.
 
 Ctrl-C (SIGINT) or SIGTERM stops all three processes cleanly and still writes what was recorded. A
 process that fails to start is reported in one line and the others are stopped.
@@ -41,6 +43,10 @@ def register(sub: Any) -> None:
     p.add_argument("--out", metavar="DIR", help="run directory (default: a new one under runs/)")
     p.add_argument("--start-timeout", type=positive_float, default=None, metavar="S",
                    help="how long the stations may take to find each other (default: 20 s + 4 T)")  # fmt: skip
+    p.add_argument(
+        "--mechanism", choices=("proxy", "playout"), default="proxy",
+        help="netem proxy between the stations (default), or receive-side playout in each station",
+    )  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(run=run)
 
@@ -141,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     (run_dir / "scenario.toml").write_text(to_toml(sc))
     start_timeout = args.start_timeout or 20.0 + 4 * sc.delay_ms * 1e-3
-    status = run_processes(sc, run_dir, start_timeout, local_topology())
+    status = run_processes(sc, run_dir, start_timeout, local_topology(), args.mechanism)
     metrics = hil_metrics(sc, run_dir, interrupted=status != "completed")
     write_json(run_dir / "metrics.json", metrics)
     hil_figures(run_dir, sc, plots=not args.no_plots)
@@ -161,8 +167,10 @@ def run(args: argparse.Namespace) -> int:
     return 0 if status == "completed" else 1 if status.startswith("failed") else 130
 
 
-def run_processes(sc: Scenario, run_dir: Path, start_timeout_s: float, topo: Topology) -> str:
-    """Run netem, slave and master; return "completed", "interrupted" or "failed: <reason>"."""
+def run_processes(
+    sc: Scenario, run_dir: Path, start_timeout_s: float, topo: Topology, mechanism: str = "proxy"
+) -> str:
+    """Run netem (proxy mechanism), slave and master; return "completed", "interrupted" or "failed: <reason>"."""
     procs = Processes(run_dir)
     wrap = topo.wrappers
     prefix = f"teleop/{run_dir.name}".replace(" ", "_")
@@ -172,6 +180,9 @@ def run_processes(sc: Scenario, run_dir: Path, start_timeout_s: float, topo: Top
         "--config", str(run_dir / "scenario.toml"), "--out", str(run_dir), "--prefix", prefix,
         "--expected-delay-ms", f"{sc.delay_ms}", "--peer-timeout", f"{start_timeout_s}",
     ]  # fmt: skip
+    if mechanism == "playout":
+        common += ["--playout-delay-ms", f"{sc.delay_ms}"]
+    master_connect = topo.proxy_listen if mechanism == "proxy" else topo.slave_listen
 
     def interrupt(signum: int, _frame: Any) -> None:
         raise _Interrupted
@@ -179,18 +190,19 @@ def run_processes(sc: Scenario, run_dir: Path, start_timeout_s: float, topo: Top
     old = {s: signal.signal(s, interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     status = "completed"
     try:
-        procs.start("netem", [
-            *wrap.get("netem", []), py, "-m", "netem", "proxy", "--listen", topo.proxy_listen,
-            "--upstream", topo.slave_listen, "--delay-ms", f"{sc.delay_ms}",
-            "--ready-file", str(run_dir / "netem.ready"), "--stats-json", str(run_dir / "netem_stats.json"),
-        ])  # fmt: skip
-        _wait_ready(run_dir / "netem.ready", procs, "netem", 15.0)
+        if mechanism == "proxy":
+            procs.start("netem", [
+                *wrap.get("netem", []), py, "-m", "netem", "proxy", "--listen", topo.proxy_listen,
+                "--upstream", topo.slave_listen, "--delay-ms", f"{sc.delay_ms}",
+                "--ready-file", str(run_dir / "netem.ready"), "--stats-json", str(run_dir / "netem_stats.json"),
+            ])  # fmt: skip
+            _wait_ready(run_dir / "netem.ready", procs, "netem", 15.0)
         procs.start("slave", [
             *wrap.get("slave", []), py, "-m", "slave_station", "--listen", topo.slave_listen,
             "--duration", f"{sc.duration_s + delay_s + 0.5}", *common,
         ])  # fmt: skip
         procs.start("master", [
-            *wrap.get("master", []), py, "-m", "master_station", "--connect", topo.proxy_listen,
+            *wrap.get("master", []), py, "-m", "master_station", "--connect", master_connect,
             "--duration", f"{sc.duration_s}", *common,
         ])  # fmt: skip
         status = _watch(procs, sc, start_timeout_s)

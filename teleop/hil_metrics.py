@@ -90,6 +90,8 @@ def hil_metrics(sc: Scenario, run_dir: Path, interrupted: bool = False) -> dict[
     netem = run_dir / "netem_stats.json"
     if netem.exists():
         m["netem"] = json.loads(netem.read_text())
+    if "playout" in ss or "playout" in ms:
+        m["playout"] = {"slave": ss.get("playout"), "master": ms.get("playout")}
     m["stable"] = reason is None and all(
         math.isfinite(m.get(k, math.nan)) for k in ("position_error_rms_m", "force_error_rms_n")
     )
