@@ -26,17 +26,22 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--delays-ms", default="200,1000")
     ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--mechanisms", default="proxy,playout", help="netem mechanisms to run (proxy,playout)")
     ap.add_argument("--keep", metavar="DIR", help="keep the run directories under DIR")
     args = ap.parse_args()
     root = Path(args.keep or tempfile.mkdtemp(prefix="demo-quality-"))
     results = {"load_avg_1min_before": os.getloadavg()[0], "cases": []}
-    for delay in (float(d) for d in args.delays_ms.split(",")):
-        out = root / f"T{delay:g}"
+    cases = [(mech, float(d)) for mech in args.mechanisms.split(",") for d in args.delays_ms.split(",")]
+    sims = {}
+    for mechanism, delay in cases:
+        out = root / f"{mechanism}-T{delay:g}"
         cmd = [sys.executable, "-m", "teleop", "demo", "--delay-ms", str(delay), "--duration", str(args.duration),
-               "--out", str(out), "--no-plots"]  # fmt: skip
+               "--mechanism", mechanism, "--out", str(out), "--no-plots"]  # fmt: skip
         proc = subprocess.run(cmd, capture_output=True, text=True)
         hil = json.loads((out / "metrics.json").read_text())
-        sim = simulate(Scenario(delay_ms=delay, duration_s=args.duration)).metrics
+        if delay not in sims:
+            sims[delay] = simulate(Scenario(delay_ms=delay, duration_s=args.duration)).metrics
+        sim = sims[delay]
         loops = hil.get("loop", {})
         checks = {
             "stable": bool(hil.get("stable")),
@@ -50,6 +55,7 @@ def main() -> None:
             checks[f"{role}_period_error_p99_le_200us"] = lp["period_error_p99_us"] <= 200
             checks[f"{role}_overruns_le_0.5pct"] = lp["overruns"] <= 0.005 * lp["cycles"]
         results["cases"].append({
+            "mechanism": mechanism,
             "delay_ms": delay,
             "exit_code": proc.returncode,
             "hil": {k: hil.get(k) for k in ("position_error_rms_m", "force_error_rms_n", "measured_delay_ms",

@@ -89,3 +89,14 @@ def test_a_station_that_cannot_start_is_reported_in_one_line(tmp_path):
 def test_bad_arguments(tmp_path, args, match):
     r = demo(*args, "--out", str(tmp_path / "run"), timeout=60)
     assert r.returncode == 2 and match in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_demo_with_receive_side_playout(tmp_path):
+    out = tmp_path / "run"
+    r = demo("--mechanism", "playout", "--delay-ms", "100", "--duration", "4", "--out", str(out), "--no-plots")
+    assert r.returncode == 0, r.stdout + r.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["stable"] and not (out / "netem_stats.json").exists()
+    # playout releases at the sender's clock + T: the measured delay is T to within a fraction of a ms
+    assert 100.0 <= m["measured_delay_ms"]["p50"] < 100.5
+    assert m["playout"]["slave"]["counts"]["delivered"] > 2000
