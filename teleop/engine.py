@@ -14,8 +14,11 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import can
 import numpy as np
 
+from hil.can402.client import DriveClient
+from hil.can402.host import EmulatedDrive
 from hil.metrics import effort_metrics, instability, tracking_metrics
 from hil.scaling import DriveScaling
 from hil.servo import ServoAxis
@@ -46,8 +49,13 @@ def _worlds(sc: Scenario) -> tuple[DeviceHandWorld, RobotEnvironmentWorld]:
     )
 
 
-def simulate(sc: Scenario) -> SimulationResult:
-    """Run one scenario to its end (or to divergence) and compute its metrics."""
+def simulate(sc: Scenario, through_can: bool = False) -> SimulationResult:
+    """Run one scenario to its end (or to divergence) and compute its metrics.
+
+    through_can: instead of driving the servo axes directly, run each side through the station's
+    drive client and an emulated CiA 402 drive (deterministic mode) on an in-process CAN bus: the
+    same timing, with every SYNC, TPDO and RPDO really exchanged.
+    """
     dt = sc.control_period_s
     steps = int(round(sc.duration_s / dt))
     delay_steps = int(round(sc.delay_ms * 1e-3 / dt))
@@ -59,8 +67,11 @@ def simulate(sc: Scenario) -> SimulationResult:
     sent: list[tuple[float, float, float]] = []
     at_rest = (0.0, 0.0, 0.0)
     reason: str | None = None
+    closers: list = []
     if sc.paper:
         step_master, step_slave = _paper_sides(master_world, slave_world, dt)
+    elif through_can:
+        step_master, step_slave = _can_sides(sc, master_world, slave_world, dt, closers)
     else:
         step_master, step_slave = _sampled_sides(sc, master_world, slave_world, dt)
     try:
@@ -76,6 +87,9 @@ def simulate(sc: Scenario) -> SimulationResult:
                 break
     except (FloatingPointError, OverflowError) as exc:
         reason = str(exc)
+    finally:
+        for close in reversed(closers):
+            close()
     trace = _columns(rows)
     metrics = compute_metrics(sc, trace, reason)
     return SimulationResult(sc, trace, metrics)
@@ -117,6 +131,39 @@ def _sampled_sides(sc: Scenario, master_world: DeviceHandWorld, slave_world: Rob
         c = ctrl.step(x, v, f, xmd, vmd, fhd)
         command_s(c.u_n)
         return x, v, f, c.u_n, c.s
+
+    return step_master, step_slave
+
+
+def _can_sides(sc: Scenario, master_world: DeviceHandWorld, slave_world: RobotEnvironmentWorld, dt: float,
+               closers: list):  # fmt: skip
+    """Per-period step functions through DriveClient <-> emulated drive on an inproc CAN bus."""
+    sides = []
+    for name, world, scaling, seed in (
+        ("master", master_world, sc.master_drive, sc.seed),
+        ("slave", slave_world, sc.slave_drive, sc.seed + 1),
+    ):
+        channel = f"engine-{name}-{id(world):x}"
+        axis = ServoAxis(world, scaling, sc.force_noise_std_n, seed=seed, max_substep_s=dt)
+        drive = EmulatedDrive(channel, 1, axis, interface="inproc", deterministic=True, nominal_period_s=dt)
+        bus = can.Bus(channel=channel, interface="inproc")
+        client = DriveClient(bus, 1, scaling, cycle_period_s=dt)
+        closers.extend([drive.close, bus.shutdown, client.shutdown])
+        client.setup()
+        sides.append(client)
+    master_client, slave_client = sides
+
+    def step_master(ctrl: MasterController):
+        fb = master_client.sync()
+        c = ctrl.step(fb.position_m, fb.velocity_mps, fb.force_n)
+        master_client.send_torque(c.u_n)
+        return fb.position_m, fb.velocity_mps, fb.force_n, c.u_n, c.s
+
+    def step_slave(ctrl: SlaveController, xmd: float, vmd: float, fhd: float):
+        fb = slave_client.sync()
+        c = ctrl.step(fb.position_m, fb.velocity_mps, fb.force_n, xmd, vmd, fhd)
+        slave_client.send_torque(c.u_n)
+        return fb.position_m, fb.velocity_mps, fb.force_n, c.u_n, c.s
 
     return step_master, step_slave
 
