@@ -35,6 +35,7 @@ from hil.config import ConfigError, load_toml
 from hil.link import PeerLink
 from hil.loop import CycleLoop, TraceQueue
 from hil.record import TraceWriter
+from hil.rerun_log import RerunSink, TeeSink
 from hil.scaling import DriveScaling
 from hil.servo import ServoAxis
 from hil.wire import DEFAULT_PREFIX
@@ -90,6 +91,9 @@ class StationOptions:
     config: str | None
     can_log: str | None
     playout_delay_ms: float | None
+    rerun_connect: str | None
+    rerun_save: bool
+    rerun_recording_id: str | None
 
 
 def build_parser(role: str) -> OneLineArgumentParser:
@@ -122,6 +126,9 @@ def build_parser(role: str) -> OneLineArgumentParser:
         "--playout-delay-ms", type=non_negative_float, metavar="MS",
         help="release each received state at its send time + MS (netem playout; needs synchronised clocks)",
     )  # fmt: skip
+    p.add_argument("--rerun-connect", metavar="URL", help="log live to a Rerun viewer (rerun+http://HOST:9876/proxy)")
+    p.add_argument("--rerun-save", action="store_true", help="log to <out>/<role>.rrd at full rate")
+    p.add_argument("--rerun-recording-id", metavar="ID", help="Rerun recording id (default: the --prefix)")
     return p
 
 
@@ -153,6 +160,9 @@ def parse_options(role: str, argv: Sequence[str] | None) -> tuple[StationOptions
         config=args.config,
         can_log=args.can_log,
         playout_delay_ms=args.playout_delay_ms,
+        rerun_connect=args.rerun_connect,
+        rerun_save=args.rerun_save,
+        rerun_recording_id=args.rerun_recording_id,
     )
     return opts, args
 
@@ -284,15 +294,23 @@ def _run_loop(
     loop_holder: list[CycleLoop],
     stop: threading.Event,
 ) -> dict[str, Any]:
-    writer = TraceWriter(opts.out_dir / f"{role.role}_trace.arrows", [*role.trace_columns, "period_error_us"])
-    trace = TraceQueue(writer)
+    columns = [*role.trace_columns, "period_error_us", "wall_time_s"]
+    writer = TraceWriter(opts.out_dir / f"{role.role}_trace.arrows", columns)
+    sink: Any = writer
+    if opts.rerun_connect or opts.rerun_save:
+        rerun = RerunSink(
+            role.role, columns, opts.rerun_recording_id or opts.prefix, rate_hz=role.rate_hz,
+            save_path=opts.out_dir / f"{role.role}.rrd" if opts.rerun_save else None, connect_url=opts.rerun_connect,
+        )  # fmt: skip
+        sink = TeeSink(writer, rerun)
+    trace = TraceQueue(sink)
     period = 1.0 / role.rate_hz
 
     def cycle(k: int, deadline_ns: int) -> None:
         fb = client.sync()
         torque, row = role.cycle(k * period, fb, link, time.monotonic_ns())
         client.send_torque(torque)
-        trace.put((*row, loop.late_ns * 1e-3))
+        trace.put((*row, loop.late_ns * 1e-3, time.time()))
 
     loop = CycleLoop(cycle, role.rate_hz, duration_s=opts.duration_s)
     loop_holder.append(loop)

@@ -47,6 +47,8 @@ def register(sub: Any) -> None:
         "--mechanism", choices=("proxy", "playout"), default="proxy",
         help="netem proxy between the stations (default), or receive-side playout in each station",
     )  # fmt: skip
+    p.add_argument("--rerun-connect", metavar="URL",
+                   help="both stations also log live to this Rerun viewer (e.g. rerun+http://127.0.0.1:9876/proxy)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(run=run)
 
@@ -147,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     (run_dir / "scenario.toml").write_text(to_toml(sc))
     start_timeout = args.start_timeout or 20.0 + 4 * sc.delay_ms * 1e-3
-    status = run_processes(sc, run_dir, start_timeout, local_topology(), args.mechanism)
+    status = run_processes(sc, run_dir, start_timeout, local_topology(), args.mechanism, args.rerun_connect)
     metrics = hil_metrics(sc, run_dir, interrupted=status != "completed")
     write_json(run_dir / "metrics.json", metrics)
     hil_figures(run_dir, sc, plots=not args.no_plots)
@@ -168,7 +170,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_processes(
-    sc: Scenario, run_dir: Path, start_timeout_s: float, topo: Topology, mechanism: str = "proxy"
+    sc: Scenario,
+    run_dir: Path,
+    start_timeout_s: float,
+    topo: Topology,
+    mechanism: str = "proxy",
+    rerun_connect: str | None = None,
 ) -> str:
     """Run netem (proxy mechanism), slave and master; return "completed", "interrupted" or "failed: <reason>"."""
     procs = Processes(run_dir)
@@ -182,6 +189,8 @@ def run_processes(
     ]  # fmt: skip
     if mechanism == "playout":
         common += ["--playout-delay-ms", f"{sc.delay_ms}"]
+    if rerun_connect:
+        common += ["--rerun-connect", rerun_connect, "--rerun-recording-id", run_dir.name]
     master_connect = topo.proxy_listen if mechanism == "proxy" else topo.slave_listen
 
     def interrupt(signum: int, _frame: Any) -> None:
