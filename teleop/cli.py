@@ -12,7 +12,10 @@ import sys
 
 from hil.cli_errors import OneLineArgumentParser, UsageError
 
-SUBCOMMANDS = ["teleop.simulate_cmd", "teleop.drive_cmd", "teleop.demo_cmd"]
+SUBCOMMANDS = [
+    "teleop.simulate_cmd", "teleop.drive_cmd", "teleop.demo_cmd", "teleop.sweep_cmd", "teleop.report_cmd",
+    "teleop.view_cmd",
+]
 
 
 def build_parser() -> OneLineArgumentParser:

@@ -55,3 +55,40 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+SWEEP_FIGURES = (
+    ("position_error_rms_m", "position error rms $e_p$ (m)", "position_error_vs_delay.png"),
+    ("force_error_rms_n", "force error rms $e_f$ (N)", "force_error_vs_delay.png"),
+)
+
+
+def errors_vs_delay(rows: list[dict], group_names: list[str], out_dir: Path, title: str) -> list[Path]:
+    """Write position_error_vs_delay.png and force_error_vs_delay.png from sweep result rows: one line per
+    combination of the `group_names` values, stable cases only (the legend counts the others)."""
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        groups.setdefault(tuple(row.get(n) for n in group_names), []).append(row)
+    paths = []
+    for key, label, filename in SWEEP_FIGURES:
+        fig, ax = plt.subplots(figsize=(8, 5))
+        values_all: list[float] = []
+        for values, members in groups.items():
+            ok = sorted((r["delay_ms"], r[key]) for r in members if r.get("status") == "ok" and r.get(key) is not None)
+            name = ", ".join(f"{n}={v}" for n, v in zip(group_names, values, strict=True)) or "all cases"
+            others = len(members) - len(ok)
+            if others:
+                name += f" ({others} unstable/failed/not run)"
+            x = [d for d, _ in ok]
+            y = [v for _, v in ok]
+            values_all += y
+            ax.plot(x, y, "o-", label=name)
+        if values_all and min(values_all) > 0 and max(values_all) > 10 * min(values_all):
+            ax.set_yscale("log")
+        ax.set_xlabel("one-way delay T (ms)")
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(loc="best", fontsize="small")
+        ax.set_title(f"{label.split(' $')[0]} against delay - {title}")
+        paths.append(_save(fig, out_dir / filename))
+    return paths

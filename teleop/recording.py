@@ -33,8 +33,30 @@ def blueprint() -> rrb.Blueprint:
 
 def write_recording(path: Path, recording_id: str, series: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
     """Write `series` {entity path: (t_s, values)} as one recording with the paper's blueprint."""
+    _write(path, recording_id, series, blueprint())
+
+
+def simulation_series(trace: dict[str, np.ndarray]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The entities of an offline engine trace (one time axis, no network or loop figures)."""
+    t = trace["t"]
+    series = {f"/master/{k}": (t, trace[k]) for k in ("x_m", "f_h", "u_m")}
+    series.update({f"/slave/{k}": (t, trace[k]) for k in ("x_s", "f_e", "u_s")})
+    series.update({f"/errors/{k}": (t, trace[k]) for k in ("e_p", "e_f")})
+    return series
+
+
+def write_simulation_recording(path: Path, recording_id: str, trace: dict[str, np.ndarray]) -> None:
+    """An offline run as a recording laid out as the paper's Figs. 2-5 (the panels that apply to it)."""
+    views = [rrb.TimeSeriesView(name=name, contents=contents) for name, contents in PANELS[:4]]
+    bp = rrb.Blueprint(rrb.Grid(*views, grid_columns=2), collapse_panels=True)
+    _write(path, recording_id, simulation_series(trace), bp)
+
+
+def _write(
+    path: Path, recording_id: str, series: dict[str, tuple[np.ndarray, np.ndarray]], bp: rrb.Blueprint
+) -> None:
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
-    rec.save(str(path), default_blueprint=blueprint())
+    rec.save(str(path), default_blueprint=bp)
     for entity, (t, values) in series.items():
         keep = np.isfinite(values) & np.isfinite(t)
         if not keep.any():

@@ -18,6 +18,7 @@ from hil.config import ConfigError, load_toml, to_mapping, with_overrides
 from hil.record import TraceWriter
 from teleop.engine import TRACE_COLUMNS, SimulationResult, simulate
 from teleop.plots import run_figures
+from teleop.recording import write_simulation_recording
 from teleop.rundir import new_run_dir, summary_table, write_json
 from teleop.scenario import Scenario
 
@@ -64,9 +65,10 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 
 
 def write_run(result: SimulationResult, out_dir: Path, plots: bool = True) -> None:
-    """Trace (Arrow stream), metrics.json, scenario.json and the figures."""
+    """Trace (Arrow stream), metrics.json, scenario.json, the Rerun recording and the figures."""
     with TraceWriter(out_dir / "trace.arrows", TRACE_COLUMNS) as w:
         w.write_columns(result.trace)
+    write_simulation_recording(out_dir / "recording.rrd", out_dir.name, result.trace)
     write_json(out_dir / "metrics.json", result.metrics)
     (out_dir / "scenario.json").write_text(json.dumps(to_mapping(result.scenario), indent=2) + "\n")
     if plots:

@@ -1,0 +1,158 @@
+"""Sweep grids: the delays and parameters a sweep varies, and the cases (scenarios) they make.
+
+A grid is the one-way delays (ms) times the values of any dotted `Scenario` field
+(`slave.reaching.epsilon`, `rate_hz`, `operator.amplitude_n`, ...). Values are parsed by the field's
+type. Each case has a stable id: the first 12 hex digits of the SHA-256 of the canonical JSON of the
+mode and the case's full scenario, so the same configuration has the same id on any machine.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import math
+import typing
+from dataclasses import dataclass
+from typing import Any
+
+from hil.config import ConfigError, to_mapping, with_overrides
+from teleop.scenario import Scenario
+
+DEFAULT_DELAYS_MS = (0.0, 10.0, 50.0, 100.0, 200.0, 500.0, 1000.0)
+
+
+class GridError(ValueError):
+    """A sweep specification that cannot be used; the message names the flag or parameter."""
+
+
+@dataclass(frozen=True)
+class Case:
+    """One point of the grid: its id, the swept values (delay_ms first) and the full scenario."""
+
+    case_id: str
+    params: dict[str, Any]
+    scenario: Scenario
+
+
+def _number(text: str, what: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise GridError(f"{what}: not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise GridError(f"{what}: must be finite, got {text!r}")
+    return value
+
+
+def _clean(value: float) -> float:
+    """Round away the floating-point noise of start + i * step (ids must not depend on it)."""
+    return float(f"{value:.12g}")
+
+
+def parse_delays(text: str) -> list[float]:
+    """`0,10,50` or `0:1000:100` (start:stop:step, stop included when the steps land on it), or a mix."""
+    what = "--delays-ms"
+    values: list[float] = []
+    for item in text.split(","):
+        item = item.strip()
+        if not item:
+            raise GridError(f"{what}: empty value in {text!r}")
+        if ":" in item:
+            parts = item.split(":")
+            if len(parts) != 3:
+                raise GridError(f"{what}: a range is start:stop:step, got {item!r}")
+            start, stop, step = (_number(p, what) for p in parts)
+            if step <= 0 or stop < start:
+                raise GridError(f"{what}: range {item!r} needs step > 0 and stop >= start")
+            count = int(math.floor((stop - start) / step + 1e-9)) + 1
+            if count > 10_000:
+                raise GridError(f"{what}: range {item!r} has {count} points (at most 10000)")
+            values.extend(_clean(start + i * step) for i in range(count))
+        else:
+            values.append(_number(item, what))
+    if any(v < 0 for v in values):
+        raise GridError(f"{what}: delays must be >= 0, got {text!r}")
+    return list(dict.fromkeys(values))
+
+
+def field_type(name: str) -> Any:
+    """The type of dotted Scenario field `name` (None for a key inside a free-form table such as
+    `operator`); raises GridError naming the parameter if there is no such field."""
+    tp: Any = Scenario
+    parts = name.split(".")
+    for i, part in enumerate(parts):
+        where = ".".join(parts[:i]) or "the scenario"
+        if typing.get_origin(tp) is dict or tp is dict:
+            return None
+        if not dataclasses.is_dataclass(tp):
+            raise GridError(f"unknown parameter {name!r}: {where} is not a table")
+        hints = typing.get_type_hints(tp)
+        if part not in hints:
+            raise GridError(f"unknown parameter {name!r}: {where} has no {part!r} (known: {', '.join(sorted(hints))})")
+        tp = hints[part]
+    if dataclasses.is_dataclass(tp) or typing.get_origin(tp) is dict or tp is dict:
+        raise GridError(f"parameter {name!r} is a table: name one of its fields")
+    return tp
+
+
+def parse_value(name: str, tp: Any, text: str) -> Any:
+    """One value of parameter `name`, parsed by its type (bool, int, float, str; inferred if None)."""
+    what = f"--param {name}"
+    low = text.strip().lower()
+    if tp is bool or (tp is None and low in ("true", "false")):
+        if low not in ("true", "false"):
+            raise GridError(f"{what}: expected true or false, got {text!r}")
+        return low == "true"
+    if tp is int or (tp is None and low.lstrip("+-").isdigit()):
+        try:
+            return int(text)
+        except ValueError:
+            raise GridError(f"{what}: expected an integer, got {text!r}") from None
+    if tp is float:
+        return _number(text, what)
+    if tp is None:
+        try:
+            return _number(text, what)
+        except GridError:
+            return text
+    return text
+
+
+def parse_param(spec: str) -> tuple[str, list[Any]]:
+    """`NAME=V1,V2,...` -> (NAME, values)."""
+    name, sep, values = spec.partition("=")
+    name = name.strip()
+    if not sep or not name or not values.strip():
+        raise GridError(f"--param: expected NAME=V1,V2,..., got {spec!r}")
+    if name == "delay_ms":
+        raise GridError("--param delay_ms: sweep the delay with --delays-ms")
+    tp = field_type(name)
+    parsed = [parse_value(name, tp, v) for v in values.split(",")]
+    if any(isinstance(v, str) and not v for v in parsed):
+        raise GridError(f"--param {name}: empty value in {values!r}")
+    return name, list(dict.fromkeys(parsed))
+
+
+def case_id(mode: str, sc: Scenario) -> str:
+    """Stable id of a case: sha256 of the canonical JSON of mode + full scenario, first 12 hex digits."""
+    canonical = json.dumps({"mode": mode, "scenario": to_mapping(sc)}, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canonical.encode()).hexdigest()[:12]
+
+
+def build_cases(mode: str, base: Scenario, delays_ms: list[float], params: dict[str, list[Any]]) -> list[Case]:
+    """Every combination of the parameters' values, the delay varying fastest."""
+    names = list(params)
+    cases = []
+    for combo in itertools.product(*(params[n] for n in names), delays_ms):
+        values = dict(zip(names, combo[:-1], strict=True))
+        overrides = {**values, "delay_ms": combo[-1]}
+        try:
+            sc = with_overrides(base, overrides)
+        except ConfigError as exc:
+            raise GridError(f"case {overrides}: {exc}") from None
+        cases.append(Case(case_id(mode, sc), {"delay_ms": combo[-1], **values}, sc))
+    if len({c.case_id for c in cases}) != len(cases):
+        raise GridError("two grid points give the same scenario")
+    return cases

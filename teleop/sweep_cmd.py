@@ -1,0 +1,241 @@
+"""`teleop sweep`: tracking and transparency against delay (and any other parameter), as a grid.
+
+`--mode sim` runs each case in the offline engine, in `--workers` processes (2: both cores);
+`--mode hil` runs each case on the real stations through netem, serially, restarting netem and both
+stations for every case (no state carries over from one case to the next), with `--settle` seconds
+after the first master data excluded from the metrics (the scenario's warmup).
+
+The sweep directory is built in DIR.tmp-XXXX and renamed to DIR at the end (also after Ctrl-C,
+with the cases not run marked "pending"); `--resume DIR` runs the cases that are not done (pending
+or failed) and rewrites DIR the same way.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import importlib.metadata
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from hil.cli_errors import UsageError, non_negative_float, positive_float, positive_int
+from hil.config import load_toml, to_toml
+from teleop.plots import errors_vs_delay
+from teleop.progress import Progress, format_duration
+from teleop.scenario import Scenario
+from teleop.simulate_cmd import scenario_from_args
+from teleop.sweep import DEFAULT_DELAYS_MS, Case, GridError, build_cases, parse_delays, parse_param
+from teleop.sweep_results import DONE, case_row, read_results, write_results
+from teleop.sweep_runners import Outcome, hil_case, run_cases, sim_case
+
+SPEC_FLAGS = ("mode", "delays_ms", "param", "config", "duration", "seed", "settle", "paper")
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("sweep", help="run a grid of delays (and other parameters) and tabulate the metrics")
+    p.add_argument("--mode", choices=("sim", "hil"), help="offline engine (sim, default) or real stations (hil)")
+    p.add_argument("--delays-ms", metavar="LIST", help="one-way delays: 0,10,50 or start:stop:step "
+                   f"(default {','.join(f'{d:g}' for d in DEFAULT_DELAYS_MS)})")  # fmt: skip
+    p.add_argument("--param", action="append", metavar="NAME=V1,V2", help="also sweep a dotted scenario"
+                   " field, e.g. slave.reaching.epsilon=0.1,0.2 (repeatable; the grid: every combination)")  # fmt: skip
+    p.add_argument("--config", metavar="FILE", help="TOML file with the base scenario")
+    p.add_argument("--duration", type=positive_float, metavar="S", help="length of each case in s (20)")
+    p.add_argument("--seed", type=int, help="seed of every random draw (0)")
+    p.add_argument("--settle", type=non_negative_float, metavar="S",
+                   help="excluded from the metrics after the first delayed data (scenario warmup_s, 1)")  # fmt: skip
+    p.add_argument("--paper", action="store_true", help="sim: the paper's idealised timing and fast reaching laws")
+    p.add_argument("--out", metavar="DIR", help="sweep directory (default: a new one under runs/)")
+    p.add_argument("--resume", metavar="DIR", help="continue the sweep in DIR: run only the cases not done")
+    p.add_argument("--workers", type=positive_int, default=2, help="sim: worker processes (2)")
+    p.add_argument("--keep-traces", action="store_true",
+                   help="sim: keep each case's trace.arrows and recording.rrd (hil cases always do)")  # fmt: skip
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.set_defaults(run=run)
+
+
+def code_version() -> str:
+    """`git describe --always --dirty` of the source tree, else the installed package's version."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        r = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=root, capture_output=True, text=True,
+                           timeout=10)  # fmt: skip
+        if r.returncode == 0 and r.stdout.strip():
+            return r.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    try:
+        return "teleop-hil " + importlib.metadata.version("teleop-hil")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def _spec_from_args(args: argparse.Namespace) -> tuple[dict[str, Any], Scenario]:
+    """The sweep specification (JSON-able) and the base scenario, from the flags."""
+    base_args = argparse.Namespace(
+        config=args.config, paper=args.paper, delay_ms=None, duration=args.duration, rate=None,
+        warmup=args.settle, seed=args.seed,
+    )  # fmt: skip
+    base = scenario_from_args(base_args)
+    mode = args.mode or "sim"
+    if mode == "hil" and base.paper:
+        raise UsageError("--paper is the offline engine's idealised timing; --mode hil runs in real time")
+    try:
+        delays = parse_delays(args.delays_ms) if args.delays_ms is not None else list(DEFAULT_DELAYS_MS)
+        params = dict(parse_param(p) for p in args.param or [])
+    except GridError as exc:
+        raise UsageError(str(exc)) from None
+    if len(params) != len(args.param or []):
+        raise UsageError("--param: the same parameter is given twice")
+    if base.duration_s <= max(delays) * 1e-3 + base.warmup_s:
+        raise UsageError(
+            f"--duration {base.duration_s:g} s leaves nothing to measure after the largest delay "
+            f"({max(delays):g} ms) and the settle time ({base.warmup_s:g} s)"
+        )
+    spec = {
+        "mode": mode, "delays_ms": delays, "params": params, "config": args.config,
+        "duration_s": base.duration_s, "settle_s": base.warmup_s, "seed": base.seed,
+    }  # fmt: skip
+    return spec, base
+
+
+def _spec_from_dir(src: Path) -> tuple[dict[str, Any], Scenario, dict[str, dict[str, Any]]]:
+    """A sweep directory's specification, base scenario and rows by case id."""
+    if not src.is_dir():
+        raise UsageError(f"--resume {src}: no such directory")
+    try:
+        results = read_results(src / "results.json")
+        spec = json.loads((src / "sweep.json").read_text())
+        base = load_toml(Scenario, src / "scenario.toml")
+    except (ValueError, OSError) as exc:  # ConfigError and JSON errors are ValueErrors
+        raise UsageError(f"--resume {src}: not a sweep directory ({exc})") from None
+    return spec, base, {r["case_id"]: r for r in results["rows"]}
+
+
+def _destination(out: str | None) -> Path:
+    if out:
+        path = Path(out)
+        if path.exists() and (not path.is_dir() or any(path.iterdir())):
+            raise UsageError(f"--out {out}: exists and is not an empty directory")
+        return path
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    path, n = Path("runs") / f"sweep-{stamp}", 1
+    while path.exists():
+        n += 1
+        path = Path("runs") / f"sweep-{stamp}-{n}"
+    return path
+
+
+def _copy_case(src: Path, dst: Path) -> None:
+    """Copy a finished case directory (hard links where possible: traces can be large)."""
+
+    def link_or_copy(a: str, b: str) -> None:
+        try:
+            os.link(a, b)
+        except OSError:
+            shutil.copy2(a, b)
+
+    shutil.copytree(src, dst, copy_function=link_or_copy)
+
+
+def _publish(tmp: Path, out: Path) -> None:
+    """Put the finished directory in place: a rename (over the previous version of a resumed sweep)."""
+    if out.exists() and any(out.iterdir()):
+        old = Path(tempfile.mkdtemp(prefix=f"{out.name}.old-", dir=out.parent))
+        os.rename(out, old / out.name)
+        os.rename(tmp, out)
+        shutil.rmtree(old)
+    else:
+        os.rename(tmp, out)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.resume:
+        given = [f"--{f.replace('_', '-')}" for f in SPEC_FLAGS if getattr(args, f) not in (None, False)]
+        if given:
+            raise UsageError(f"--resume takes the sweep stored in its directory; drop {', '.join(given)}")
+        src = Path(args.resume)
+        spec, base, old_rows = _spec_from_dir(src)
+        out = Path(args.out) if args.out else src
+        if out != src:
+            out = _destination(args.out)
+    else:
+        spec, base = _spec_from_args(args)
+        src, old_rows = None, {}
+        out = _destination(args.out)
+    try:
+        cases = build_cases(spec["mode"], base, spec["delays_ms"], spec["params"])
+    except GridError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.tmp-", dir=out.parent))
+        umask = os.umask(0)
+        os.umask(umask)
+        tmp.chmod(0o777 & ~umask)  # mkdtemp makes it private; the sweep directory is an ordinary one
+    except OSError as exc:
+        raise UsageError(f"cannot create {out}: {exc.strerror}") from None
+    return _sweep(args, spec, base, cases, old_rows, src, tmp, out)
+
+
+def _sweep(
+    args: argparse.Namespace, spec: dict[str, Any], base: Scenario, cases: list[Case],
+    old_rows: dict[str, dict[str, Any]], src: Path | None, tmp: Path, out: Path,
+) -> int:  # fmt: skip
+    mode = spec["mode"]
+    spec = {**spec, "code_version": code_version(), "cases": len(cases)}
+    (tmp / "scenario.toml").write_text(to_toml(base))
+    (tmp / "sweep.json").write_text(json.dumps(spec, indent=2) + "\n")
+    names = ["delay_ms", *spec["params"]]
+    header = {"mode": mode, "code_version": spec["code_version"], "parameters": names}
+    rows: dict[str, dict[str, Any]] = {}
+    todo = []
+    for case in cases:
+        old = old_rows.get(case.case_id)
+        if old is not None and old["status"] in DONE:
+            rows[case.case_id] = old
+            if src is not None and (src / "cases" / case.case_id).is_dir():
+                _copy_case(src / "cases" / case.case_id, tmp / "cases" / case.case_id)
+        else:
+            rows[case.case_id] = case_row(case.case_id, case.params, None, None)
+            todo.append(case)
+    (tmp / "cases").mkdir(exist_ok=True)
+    progress = Progress(len(todo), f"teleop sweep ({mode})")
+    if len(todo) < len(cases):
+        sys.stderr.write(f"teleop sweep: {len(cases) - len(todo)} of {len(cases)} cases already done\n")
+
+    def on_done(case: Case, outcome: Outcome) -> None:
+        metrics, failure = outcome
+        row = case_row(case.case_id, case.params, metrics, failure)
+        rows[case.case_id] = row
+        write_results(tmp, header, list(rows.values()))  # what a killed sweep leaves behind is resumable
+        label = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in case.params.items())
+        progress.advance(f"{label}: {row['status']}")
+
+    runner = hil_case if mode == "hil" else functools.partial(sim_case, keep_traces=args.keep_traces)
+    workers = 1 if mode == "hil" else args.workers
+    t0 = time.monotonic()
+    interrupted = False
+    try:
+        run_cases(todo, runner, tmp / "cases", workers, on_done)
+    except KeyboardInterrupt:
+        interrupted = True
+        sys.stderr.write("\nteleop sweep: interrupted; writing the cases done so far\n")
+    final = list(rows.values())
+    write_results(tmp, header, final)
+    if not args.no_plots:
+        errors_vs_delay(final, names[1:], tmp, f"{mode}, {base.duration_s:g} s per case")
+    _publish(tmp, out)
+    counts = {s: sum(r["status"] == s for r in final) for s in ("ok", "unstable", "failed", "pending")}
+    summary = ", ".join(f"{n} {s}" for s, n in counts.items() if n)
+    print(f"teleop sweep: {len(final)} cases ({summary}) in {format_duration(time.monotonic() - t0)} -> {out}")
+    if interrupted or counts["pending"]:
+        print(f"teleop sweep: continue with: teleop sweep --resume {out}")
+    return 130 if interrupted else 1 if counts["failed"] else 0
+

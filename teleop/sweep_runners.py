@@ -1,0 +1,93 @@
+"""Running a sweep's cases: the offline engine (in worker processes) or the real stations (serially).
+
+A runner takes a case and its directory and returns the case's metrics and, if the case could not be
+run, why (an unstable case is a result, not a failure). `run_cases` runs them inline (`workers` 1)
+or in a pool of worker processes and hands each outcome to the caller, in the main process, as
+soon as it is known.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing
+import os
+import signal
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from pathlib import Path
+from typing import Any
+
+from hil.config import to_mapping, to_toml
+from teleop.demo_cmd import local_topology, run_processes
+from teleop.engine import simulate
+from teleop.hil_metrics import hil_figures, hil_metrics
+from teleop.rundir import write_json
+from teleop.simulate_cmd import write_run
+from teleop.sweep import Case
+
+Outcome = tuple[dict[str, Any] | None, str | None]
+Runner = Callable[[Case, Path], Outcome]
+
+
+def sim_case(case: Case, case_dir: Path, keep_traces: bool = False) -> Outcome:
+    """One case in the offline engine: metrics.json and scenario.json (with keep_traces, the whole run
+    directory of `teleop simulate` without figures: trace.arrows and recording.rrd too)."""
+    case_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        result = simulate(case.scenario)
+    except Exception as exc:  # a crash of the engine is this case's result, not the sweep's end
+        return None, f"{type(exc).__name__}: {exc}"
+    if keep_traces:
+        write_run(result, case_dir, plots=False)
+    else:
+        write_json(case_dir / "metrics.json", result.metrics)
+        write_json(case_dir / "scenario.json", to_mapping(case.scenario))
+    return result.metrics, None
+
+
+def hil_case(case: Case, case_dir: Path) -> Outcome:
+    """One case on the real stations: netem, slave and master restarted for this case, as `teleop demo`
+    runs them; the case directory is a demo run directory (traces, summaries, logs, recording).
+    Raises KeyboardInterrupt if the run was interrupted."""
+    sc = case.scenario
+    case_dir.mkdir(parents=True, exist_ok=True)
+    (case_dir / "scenario.toml").write_text(to_toml(sc))
+    with open(os.devnull, "w") as quiet, contextlib.redirect_stdout(quiet):
+        status = run_processes(sc, case_dir, 20.0 + 4 * sc.delay_ms * 1e-3, local_topology())
+    metrics = hil_metrics(sc, case_dir, interrupted=status != "completed")
+    write_json(case_dir / "metrics.json", metrics)
+    hil_figures(case_dir, sc, plots=False)
+    if status == "interrupted":
+        raise KeyboardInterrupt
+    return metrics, (status.removeprefix("failed: ") if status != "completed" else None)
+
+
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def run_cases(
+    cases: list[Case], runner: Runner, cases_dir: Path, workers: int, on_done: Callable[[Case, Outcome], None]
+) -> None:
+    """Run every case (inline, or in `workers` processes that ignore Ctrl-C: the main process stops
+    them); call on_done(case, outcome) in this process as each finishes."""
+    if workers <= 1 or len(cases) <= 1:
+        for case in cases:
+            on_done(case, runner(case, cases_dir / case.case_id))
+        return
+    ctx = multiprocessing.get_context("spawn")  # fresh workers: no inherited threads or locks
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_ignore_sigint) as pool:
+        futures = {pool.submit(runner, c, cases_dir / c.case_id): c for c in cases}
+        try:
+            pending = set(futures)
+            while pending:
+                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for f in finished:
+                    try:
+                        outcome = f.result()
+                    except Exception as exc:  # a worker that died: this case failed, the others go on
+                        outcome = (None, f"worker failed: {type(exc).__name__}: {exc}")
+                    on_done(futures[f], outcome)
+        except KeyboardInterrupt:
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise

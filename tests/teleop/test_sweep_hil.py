@@ -1,0 +1,70 @@
+"""`teleop sweep --mode hil` end to end: netem and both stations restarted per case, as real processes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from collections import Counter
+
+import numpy as np
+import rerun.chunk as rrc
+
+from hil.record import read_trace
+
+
+def teleop(*args, timeout=240):
+    return subprocess.run(
+        [sys.executable, "-m", "teleop", *args], capture_output=True, text=True, timeout=timeout
+    )
+
+
+def test_hil_sweep_reports_measured_delays_per_case(tmp_path):
+    out = tmp_path / "sw"
+    r = teleop("sweep", "--mode", "hil", "--delays-ms", "0,200", "--duration", "3", "--settle", "0.5",
+               "--out", str(out))  # fmt: skip
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "2 cases (2 ok)" in r.stdout
+    results = json.loads((out / "results.json").read_text())
+    assert results["mode"] == "hil"
+    zero, two_hundred = results["rows"]
+    assert zero["delay_ms"] == 0.0 and two_hundred["delay_ms"] == 200.0
+    for row in (zero, two_hundred):
+        assert row["status"] == "ok" and row["timing"] == "real-time" and row["warmup_s"] == 0.5
+        assert row["measured_delay_ms.count"] > 1500
+        for role in ("master", "slave"):
+            assert row[f"loop.{role}.cycles"] > 2500 and f"loop.{role}.period_error_p99_us" in row
+        assert row["counters.slave_drive_faults"] == 0 and row["counters.master_drive_faults"] == 0
+        assert row["position_error_rms_m"] < 2e-2  # loose: a broken loop gives centimetres
+        # the settle time is excluded: the tracking window starts 0.5 s after the first fresh master data
+        start, end = row["tracking_window_s"]
+        assert 0.5 <= start < 0.5 + 1.0 + row["delay_ms"] * 1e-3 and end > start + 1.5
+    assert zero["measured_delay_ms.p50"] < 5.0
+    assert 200.0 <= two_hundred["measured_delay_ms.p50"] < 205.0
+    assert 200.0 <= two_hundred["measured_delay_slave_to_master_ms.p50"] < 205.0
+    assert "measured delay p50 (ms)" in (out / "results.md").read_text()
+    for png in ("position_error_vs_delay.png", "force_error_vs_delay.png"):
+        assert (out / png).stat().st_size > 10_000
+
+    # each case is a run directory of the stations, with both stations in one recording
+    case = out / "cases" / two_hundred["case_id"]
+    master, slave = read_trace(case / "master_trace.arrows"), read_trace(case / "slave_trace.arrows")
+    rows = Counter()
+    for chunk in rrc.RrdReader(str(case / "recording.rrd")).stream():
+        rows[str(chunk.entity_path)] += chunk.num_rows
+    expected = {f"/master/{k}": master[k] for k in ("x_m", "f_h", "u_m", "rx_delay_ms", "period_error_us")}
+    expected.update({f"/slave/{k}": slave[k] for k in ("x_s", "f_e", "u_s", "rx_delay_ms", "period_error_us")})
+    expected.update({f"/errors/{k}": slave[k] for k in ("e_p", "e_f")})
+    for entity, values in expected.items():
+        assert rows[entity] == int(np.isfinite(values).sum()) > 1000, entity
+
+    # `teleop report` on a case (a real-time run) and on the sweep
+    r = teleop("report", str(case))
+    assert r.returncode == 0, r.stderr
+    report = (case / "report.md").read_text()
+    assert "real-time stations" in report and "measured_delay_ms.p50" in report
+    for png in ("positions_forces.png", "errors.png", "control.png"):
+        assert (case / png).stat().st_size > 10_000
+    r = teleop("report", str(out))
+    assert r.returncode == 0, r.stderr
+    assert two_hundred["case_id"] in (out / "report.md").read_text()
