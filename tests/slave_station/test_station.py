@@ -61,9 +61,10 @@ def test_watchdog_holds_then_resumes_after_master_restart(launcher, tmp_path):
     first = gap[0]
     t, w = tr["t"], tr["hold_weight"]
     t_last = t[first] - age[first] * 1e-3  # when the last master state before the kill arrived
-    # holding (weight falling) one cycle after the 10 ms timeout, fully held after the 100 ms ramp
-    assert w[np.searchsorted(t, t_last + 0.012)] < 1.0
-    assert w[np.searchsorted(t, t_last + 0.010 + 0.100 + 0.005)] == 0.0
+    after_kill = t > t_last
+    # holding (weight falling) within one cycle after the 10 ms timeout, fully held after the 100 ms ramp
+    assert np.all(w[after_kill & (age > 11.0) & (age < 500.0)] < 1.0)
+    assert np.all(w[after_kill & (age > 10.0 + 100.0 + 5.0) & (age < 500.0)] == 0.0)
     window = (t > t_last - 0.01) & (t < t_last + 0.2)
     du = np.abs(np.diff(tr["u_s"][window]))
     assert du.max() < 1.0, f"torque step of {du.max():.2f} N in one cycle entering the hold"
