@@ -59,6 +59,8 @@ class Rig:
     def client(self, **kwargs: object) -> DriveClient:
         """A DriveClient on the rig's bus; feedback waits are long (correctness, not speed)."""
         kwargs.setdefault("feedback_timeout_s", 2.0)
+        kwargs.setdefault("sdo_timeout_s", 5.0)
+        kwargs.setdefault("state_timeout_s", 5.0)
         c = DriveClient(self.bus, self.node_id, self.scaling, **kwargs)  # type: ignore[arg-type]
         self._clients.append(c)
         return c

@@ -25,6 +25,9 @@ def master():
     network = canopen.Network(bus)
     network.connect()
     node = canopen.BaseNode402(6, str(EDS_PATH))
+    # canopen's own wall-clock waits, widened for a loaded machine (they bound waits, not speed)
+    node.TIMEOUT_SWITCH_STATE_FINAL = node.TIMEOUT_SWITCH_STATE_SINGLE = 5.0
+    node.TIMEOUT_SWITCH_OP_MODE = node.TIMEOUT_CHECK_TPDO = 2.0
     network.add_node(node)
     try:
         yield network, node, drive
