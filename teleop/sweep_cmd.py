@@ -32,8 +32,9 @@ from teleop.progress import Progress, format_duration
 from teleop.scenario import Scenario
 from teleop.simulate_cmd import scenario_from_args
 from teleop.sweep import DEFAULT_DELAYS_MS, Case, GridError, build_cases, parse_delays, parse_param
+from teleop.sweep_hil import hil_case
 from teleop.sweep_results import DONE, case_row, read_results, write_results
-from teleop.sweep_runners import Outcome, hil_case, run_cases, sim_case
+from teleop.sweep_runners import Outcome, run_cases, sim_case
 
 SPEC_FLAGS = ("mode", "delays_ms", "param", "config", "duration", "seed", "settle", "paper")
 
@@ -56,6 +57,8 @@ def register(sub: Any) -> None:
     p.add_argument("--workers", type=positive_int, default=2, help="sim: worker processes (2)")
     p.add_argument("--keep-traces", action="store_true",
                    help="sim: keep each case's trace.arrows and recording.rrd (hil cases always do)")  # fmt: skip
+    p.add_argument("--rerun-connect", metavar="URL",
+                   help="hil: both stations also log live to this Rerun viewer (one recording per case)")  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(run=run)
 
@@ -169,6 +172,8 @@ def run(args: argparse.Namespace) -> int:
         spec, base = _spec_from_args(args)
         src, old_rows = None, {}
         out = _destination(args.out)
+    if args.rerun_connect and spec["mode"] != "hil":
+        raise UsageError("--rerun-connect: the live view is of the stations (--mode hil)")
     try:
         cases = build_cases(spec["mode"], base, spec["delays_ms"], spec["params"])
     except GridError as exc:
@@ -218,7 +223,10 @@ def _sweep(
         label = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in case.params.items())
         progress.advance(f"{label}: {row['status']}")
 
-    runner = hil_case if mode == "hil" else functools.partial(sim_case, keep_traces=args.keep_traces)
+    if mode == "hil":
+        runner = functools.partial(hil_case, rerun_connect=args.rerun_connect)
+    else:
+        runner = functools.partial(sim_case, keep_traces=args.keep_traces)
     workers = 1 if mode == "hil" else args.workers
     t0 = time.monotonic()
     interrupted = False

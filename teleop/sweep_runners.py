@@ -1,28 +1,24 @@
-"""Running a sweep's cases: the offline engine (in worker processes) or the real stations (serially).
+"""Running a sweep's cases, and the offline engine's runner.
 
 A runner takes a case and its directory and returns the case's metrics and, if the case could not be
 run, why (an unstable case is a result, not a failure). `run_cases` runs them inline (`workers` 1)
 or in a pool of worker processes and hands each outcome to the caller, in the main process, as
-soon as it is known.
+soon as it is known. This module imports only what a worker needs (the engine), so that a worker
+starts in a fraction of a second; the real stations' runner is `teleop.sweep_hil.hil_case`.
 """
 
 from __future__ import annotations
 
-import contextlib
 import multiprocessing
-import os
 import signal
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
-from hil.config import to_mapping, to_toml
-from teleop.demo_cmd import local_topology, run_processes
+from hil.config import to_mapping
 from teleop.engine import simulate
-from teleop.hil_metrics import hil_figures, hil_metrics
 from teleop.rundir import write_json
-from teleop.simulate_cmd import write_run
 from teleop.sweep import Case
 
 Outcome = tuple[dict[str, Any] | None, str | None]
@@ -38,28 +34,13 @@ def sim_case(case: Case, case_dir: Path, keep_traces: bool = False) -> Outcome:
     except Exception as exc:  # a crash of the engine is this case's result, not the sweep's end
         return None, f"{type(exc).__name__}: {exc}"
     if keep_traces:
+        from teleop.simulate_cmd import write_run  # Rerun and matplotlib: imported only when needed
+
         write_run(result, case_dir, plots=False)
     else:
         write_json(case_dir / "metrics.json", result.metrics)
         write_json(case_dir / "scenario.json", to_mapping(case.scenario))
     return result.metrics, None
-
-
-def hil_case(case: Case, case_dir: Path) -> Outcome:
-    """One case on the real stations: netem, slave and master restarted for this case, as `teleop demo`
-    runs them; the case directory is a demo run directory (traces, summaries, logs, recording).
-    Raises KeyboardInterrupt if the run was interrupted."""
-    sc = case.scenario
-    case_dir.mkdir(parents=True, exist_ok=True)
-    (case_dir / "scenario.toml").write_text(to_toml(sc))
-    with open(os.devnull, "w") as quiet, contextlib.redirect_stdout(quiet):
-        status = run_processes(sc, case_dir, 20.0 + 4 * sc.delay_ms * 1e-3, local_topology())
-    metrics = hil_metrics(sc, case_dir, interrupted=status != "completed")
-    write_json(case_dir / "metrics.json", metrics)
-    hil_figures(case_dir, sc, plots=False)
-    if status == "interrupted":
-        raise KeyboardInterrupt
-    return metrics, (status.removeprefix("failed: ") if status != "completed" else None)
 
 
 def _ignore_sigint() -> None:

@@ -173,6 +173,7 @@ def test_unstable_cases_are_kept_with_their_reason(tmp_path):
         (["--duration", "2", "--delays-ms", "1000"], "leaves nothing to measure"),
         (["--mode", "hil", "--paper"], "--mode hil runs in real time"),
         (["--mode", "fast"], "invalid choice"),
+        (["--rerun-connect", "rerun+http://127.0.0.1:9876/proxy"], "--rerun-connect: the live view is of the stations"),
         (["--resume", "/nonexistent/sweep"], "no such directory"),
     ],
 )

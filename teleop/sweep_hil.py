@@ -1,0 +1,35 @@
+"""The real stations' runner of `teleop sweep --mode hil`: one case = netem, the slave and the master
+started for this case and stopped after it (restarting per case: no state carries over)."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from pathlib import Path
+
+from hil.config import to_toml
+from teleop.demo_cmd import local_topology, run_processes
+from teleop.hil_metrics import hil_figures, hil_metrics
+from teleop.rundir import write_json
+from teleop.sweep import Case
+from teleop.sweep_runners import Outcome
+
+
+def hil_case(case: Case, case_dir: Path, rerun_connect: str | None = None) -> Outcome:
+    """One case on the real stations: netem, slave and master restarted for this case, as `teleop demo`
+    runs them; the case directory is a demo run directory (traces, summaries, logs, recording).
+    With rerun_connect, both stations also log live to that viewer (recording id: the case id).
+    Raises KeyboardInterrupt if the run was interrupted."""
+    sc = case.scenario
+    case_dir.mkdir(parents=True, exist_ok=True)
+    (case_dir / "scenario.toml").write_text(to_toml(sc))
+    with open(os.devnull, "w") as quiet, contextlib.redirect_stdout(quiet):
+        status = run_processes(
+            sc, case_dir, 20.0 + 4 * sc.delay_ms * 1e-3, local_topology(), rerun_connect=rerun_connect
+        )
+    metrics = hil_metrics(sc, case_dir, interrupted=status != "completed")
+    write_json(case_dir / "metrics.json", metrics)
+    hil_figures(case_dir, sc, plots=False)
+    if status == "interrupted":
+        raise KeyboardInterrupt
+    return metrics, (status.removeprefix("failed: ") if status != "completed" else None)
