@@ -3,7 +3,9 @@
 virtual: drive and client in this process (the stations' default). udp_multicast: the drive is
 `python -m teleop.drive_cmd` in another process and the client runs in a child of this script,
 both inside a fresh network namespace with only loopback (needs root; skipped otherwise).
-Latency is from just before SYNC is sent to the last TPDO of the cycle received (client side).
+Latency is from just before SYNC is sent to the last TPDO of the cycle received (client side); the
+client waits up to 20 ms so that every cycle is measured, and `over_0_8ms` counts the cycles that a
+station with the default feedback timeout (0.8 of the period) would have seen as late.
 CPU is CPU time over wall time, in % of one core, for drive + client together.
 Bus load is what the process image (SYNC, RPDO1, TPDO1, TPDO2, two heartbeats at 10 Hz) would put
 on a classic CAN bus at 1 Mbit/s, with the frames' exact bit stuffing and the worst case.
@@ -31,6 +33,7 @@ from teleop.drive_cmd import build_axis
 REPO = Path(__file__).resolve().parents[1]
 UDP_GROUP = "239.74.163.2"
 NODE = 5
+FEEDBACK_TIMEOUT_S = 0.02
 
 
 def _timerslack_1ns() -> None:
@@ -76,7 +79,7 @@ def _loop(client: DriveClient, seconds: float, period_s: float = 1e-3) -> dict[s
     return {
         "cycles": n,
         "rate_hz": n / wall,
-        "sync_to_feedback": _percentiles(finite),
+        "sync_to_feedback": {**_percentiles(finite), "over_0_8ms": sum(x > 0.8e-3 for x in latencies)},
         "missed_feedback": client.missed_feedback,
         "emcy": client.emcy_count,
         "client_cpu_s": cpu,
@@ -89,7 +92,7 @@ def bench_virtual(seconds: float) -> dict[str, object]:
     with EmulatedDrive("bench-can-drive", NODE, axis) as drive:
         bus = can.Bus(channel="bench-can-drive", interface="virtual")
         try:
-            r = _loop(DriveClient(bus, NODE, axis.scaling), seconds)
+            r = _loop(DriveClient(bus, NODE, axis.scaling, feedback_timeout_s=FEEDBACK_TIMEOUT_S), seconds)
         finally:
             bus.shutdown()
         r["drive_malformed_frames"] = drive.node.malformed_frames
@@ -153,7 +156,8 @@ def bench_udp_inner(seconds: float) -> dict[str, object]:
     try:
         assert drive.stdout is not None and "ready" in drive.stdout.readline()
         drive_cpu0 = _proc_cpu_s(drive.pid)
-        r = _loop(DriveClient(bus, NODE, build_axis("slave").scaling), seconds)
+        client = DriveClient(bus, NODE, build_axis("slave").scaling, feedback_timeout_s=FEEDBACK_TIMEOUT_S)
+        r = _loop(client, seconds)
         r["drive_cpu_s"] = _proc_cpu_s(drive.pid) - drive_cpu0
     finally:
         drive.terminate()
