@@ -81,7 +81,8 @@ def _loop(client: DriveClient, seconds: float, period_s: float = 1e-3) -> dict[s
         "rate_hz": n / wall,
         "sync_to_feedback": {**_percentiles(finite), "over_0_8ms": sum(x > 0.8e-3 for x in latencies)},
         "missed_feedback": client.missed_feedback,
-        "emcy": client.emcy_count,
+        "emcy": [f"0x{e.code:04X}" for e in client.emcys],
+        "faults": client.fault_count,
         "client_cpu_s": cpu,
         "wall_s": wall,
     }

@@ -383,7 +383,9 @@ class DriveClient:
         self._send(self._rpdo_msg)
 
     def shutdown(self) -> None:
-        """Torque zero, then switch on disabled; stop the drive's monitoring of this client. Idempotent."""
+        """Torque zero, then switch on disabled; stop the drive's monitoring of this client. Idempotent.
+
+        A drive found in fault is left there (torque is off; the fault stays visible for diagnosis)."""
         if self._closed:
             return
         self._closed = True
@@ -395,5 +397,6 @@ class DriveClient:
         if (0x1016, 1) not in self.unsupported:
             self.sdo.write(0x1016, 1, 0, "I")
         self.nmt(NmtCommand.ENTER_PRE_OPERATIONAL)
-        if self.state != State402.SWITCH_ON_DISABLED:
-            raise DriveError(f"node {self.node_id} did not reach switch on disabled")
+        state = self.state
+        if state not in (State402.SWITCH_ON_DISABLED, State402.FAULT):
+            raise DriveError(f"node {self.node_id} did not reach switch on disabled ({state})")

@@ -120,3 +120,17 @@ def test_optional_objects_a_drive_lacks_are_skipped(rig) -> None:
     assert c.sync().state == State402.OPERATION_ENABLED
     c.shutdown()
     assert c.state == State402.SWITCH_ON_DISABLED
+
+
+def test_shutdown_leaves_a_faulted_drive_in_fault(rig) -> None:
+    c = rig.client(rpdo_deadline_s=0.01)
+    c.setup()
+    for _ in range(5):
+        c.sync()
+        c.send_torque(1.0)
+    for _ in range(20):
+        c.sync()  # no RPDO: deadline missed, fault
+    assert c.fault_count == 1
+    c.shutdown()
+    assert c.state == State402.FAULT
+    assert rig.sdo.read(0x6071, 0, "h") == 0
