@@ -73,7 +73,9 @@ def sweep_report(sweep_dir: Path) -> Path:
     """Errors against delay and report.md of a sweep; returns the report's path."""
     data = read_results(sweep_dir / "results.json")
     rows, names = data["rows"], data["parameters"]
-    figures = errors_vs_delay(rows, names[1:], sweep_dir, f"{data.get('mode')}")
+    durations = sorted({r["duration_s"] for r in rows if isinstance(r.get("duration_s"), float)})
+    per_case = f", {durations[0]:g} s per case" if len(durations) == 1 else ""
+    figures = errors_vs_delay(rows, names[1:], sweep_dir, f"{data.get('mode')}{per_case}")
     counts = {s: sum(r.get("status") == s for r in rows) for s in ("ok", "unstable", "failed", "pending")}
     lines = [
         f"# Sweep {sweep_dir.name}", "",

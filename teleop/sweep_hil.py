@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import os
 from pathlib import Path
+from typing import Any
 
 from hil.config import to_toml
 from teleop.demo_cmd import local_topology, run_processes
@@ -19,6 +20,8 @@ def hil_case(case: Case, case_dir: Path, rerun_connect: str | None = None) -> Ou
     """One case on the real stations: netem, slave and master restarted for this case, as `teleop demo`
     runs them; the case directory is a demo run directory (traces, summaries, logs, recording).
     With rerun_connect, both stations also log live to that viewer (recording id: the case id).
+    A run in which a drive faulted (its heartbeat or RPDO deadline lapsed: the host stalled the loop)
+    is not a data point of the controllers under delay: it counts as failed, and --resume reruns it.
     Raises KeyboardInterrupt if the run was interrupted."""
     sc = case.scenario
     case_dir.mkdir(parents=True, exist_ok=True)
@@ -32,4 +35,14 @@ def hil_case(case: Case, case_dir: Path, rerun_connect: str | None = None) -> Ou
     hil_figures(case_dir, sc, plots=False)
     if status == "interrupted":
         raise KeyboardInterrupt
-    return metrics, (status.removeprefix("failed: ") if status != "completed" else None)
+    if status != "completed":
+        return metrics, status.removeprefix("failed: ")
+    return metrics, _drive_faults(metrics)
+
+
+def _drive_faults(metrics: dict[str, Any]) -> str | None:
+    counters = metrics.get("counters", {})
+    faults = {role: counters.get(f"{role}_drive_faults") or 0 for role in ("master", "slave")}
+    if not any(faults.values()):
+        return None
+    return "drive fault during the run: " + ", ".join(f"{role} {n}" for role, n in faults.items() if n)

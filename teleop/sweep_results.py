@@ -93,7 +93,7 @@ def _md_cell(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float):
-        return f"{value:.3g}" if math.isfinite(value) else str(value)
+        return f"{value:.4g}" if math.isfinite(value) else str(value)
     return str(value).replace("|", "\\|")
 
 
