@@ -159,6 +159,39 @@ class MassSpringDamper:
         self.velocity_mps = p10 * x + p11 * v + b1 * force_n
 
 
+class CoupledBody:
+    """Two impedances moving as one body (a device held by a hand, a robot pressed on an environment):
+    the base of a World. Subclasses say what external force acts (`external_force_n`) and what the
+    force sensor reads (`sense`)."""
+
+    def __init__(self, first: Impedance, second: Impedance) -> None:
+        self.body = MassSpringDamper(
+            first.mass_kg + second.mass_kg,
+            first.damping_nspm + second.damping_nspm,
+            first.stiffness_npm + second.stiffness_npm,
+        )
+        self._time_s = 0.0
+        self.actuator_n = 0.0  # the actuator force of the last advance, still applied
+
+    @property
+    def time_s(self) -> float:
+        return self._time_s
+
+    def external_force_n(self, t_s: float) -> float:
+        """External force (N) on the body at t_s (s), besides the actuator's."""
+        return 0.0
+
+    def advance(self, actuator_force_n: float, dt_s: float) -> None:
+        """Advance dt_s (s); the external force is taken at the step's midpoint and held over it."""
+        self.actuator_n = actuator_force_n
+        self.body.advance(actuator_force_n + self.external_force_n(self._time_s + 0.5 * dt_s), dt_s)
+        self._time_s += dt_s
+
+    def acceleration(self) -> float:
+        """The body's acceleration (m/s^2) now."""
+        return self.body.acceleration(self.actuator_n + self.external_force_n(self._time_s))
+
+
 @dataclass(frozen=True)
 class Impedance:
     """A mass-damper-spring impedance: mass_kg (kg), damping_nspm (N s/m), stiffness_npm (N/m)."""

@@ -14,6 +14,7 @@ within --peer-timeout; 4 when the drive could not be enabled.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import signal
 import sys
@@ -165,6 +166,28 @@ def parse_options(role: str, argv: Sequence[str] | None) -> tuple[StationOptions
         rerun_recording_id=args.rerun_recording_id,
     )
     return opts, args
+
+
+def station_main(
+    role: str,
+    config_cls: type,
+    make_role: Callable[[Any], StationRole],
+    receive_hook: Callable[[float | None], ReceiveHook | None],
+    argv: Sequence[str] | None,
+) -> int:
+    """A station's command line: options, the role's config (scenario file, then --rate), the run.
+
+    receive_hook builds the hook for --playout-delay-ms (None when not given).
+    """
+    try:
+        opts, _args = parse_options(role, argv)
+        config = load_role_config(config_cls, opts.config)
+        if opts.rate_hz:
+            config = dataclasses.replace(config, rate_hz=opts.rate_hz)
+        return run_station(opts, make_role(config), receive_hook(opts.playout_delay_ms))
+    except UsageError as exc:
+        sys.stderr.write(f"{role}-station: error: {exc}\n")
+        return 2
 
 
 def load_role_config(cls: type, path: str | None) -> Any:

@@ -8,17 +8,15 @@ impedance, which needs no slave data.
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 from collections.abc import Sequence
 from typing import Any
 
 from hil import wire
 from hil.can402.client import Feedback
-from hil.cli_errors import UsageError
 from hil.link import PeerLink
 from hil.servo import ServoAxis
-from hil.station import DelayStats, load_role_config, parse_options, run_station
+from hil.station import DelayStats, station_main
 from master_station.config import MasterStationConfig
 from master_station.controller import MasterController
 from master_station.operator import make_profile
@@ -82,12 +80,4 @@ class MasterRole:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        opts, _args = parse_options("master", argv)
-        config: MasterStationConfig = load_role_config(MasterStationConfig, opts.config)
-        if opts.rate_hz:
-            config = dataclasses.replace(config, rate_hz=opts.rate_hz)
-        return run_station(opts, MasterRole(config), playout_hook(opts.playout_delay_ms))
-    except UsageError as exc:
-        sys.stderr.write(f"master-station: error: {exc}\n")
-        return 2
+    return station_main("master", MasterStationConfig, MasterRole, playout_hook, argv)

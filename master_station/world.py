@@ -8,42 +8,25 @@ and the handle force sensor measures the hand's force on the device,
 
 from __future__ import annotations
 
-from hil.plant import Impedance, MassSpringDamper, WorldSample
+from hil.plant import CoupledBody, Impedance, WorldSample
 from master_station.operator import ForceProfile
 
 
-class DeviceHandWorld:
+class DeviceHandWorld(CoupledBody):
     """Haptic device coupled to the operator's hand, driven by the exogenous force profile f_h*(t)."""
 
     def __init__(self, device: Impedance, hand: Impedance, operator: ForceProfile) -> None:
+        super().__init__(device, hand)
         self.device = device
         self.hand = hand
         self.operator = operator
-        self._body = MassSpringDamper(
-            device.mass_kg + hand.mass_kg,
-            device.damping_nspm + hand.damping_nspm,
-            device.stiffness_npm + hand.stiffness_npm,
-        )
-        self._time_s = 0.0
-        self._actuator_n = 0.0
 
-    @property
-    def time_s(self) -> float:
-        return self._time_s
-
-    def advance(self, actuator_force_n: float, dt_s: float) -> None:
-        """Advance dt_s (s); f_h* is taken at the step's midpoint and held over it."""
-        self._actuator_n = actuator_force_n
-        f_star = self.operator.force_n(self._time_s + 0.5 * dt_s)
-        self._body.advance(actuator_force_n + f_star, dt_s)
-        self._time_s += dt_s
+    def external_force_n(self, t_s: float) -> float:
+        return self.operator.force_n(t_s)
 
     def sense(self) -> WorldSample:
-        b = self._body
-        f_star = self.operator.force_n(self._time_s)
-        accel = b.acceleration(self._actuator_n + f_star)
-        hand = self.hand
-        f_h = f_star - (
-            hand.mass_kg * accel + hand.damping_nspm * b.velocity_mps + hand.stiffness_npm * b.position_m
+        b, hand = self.body, self.hand
+        f_h = self.external_force_n(self.time_s) - (
+            hand.mass_kg * self.acceleration() + hand.damping_nspm * b.velocity_mps + hand.stiffness_npm * b.position_m
         )
-        return WorldSample(self._time_s, b.position_m, b.velocity_mps, f_h)
+        return WorldSample(self.time_s, b.position_m, b.velocity_mps, f_h)

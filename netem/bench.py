@@ -24,9 +24,10 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from hil.loop import set_timer_slack_ns
 from hil.zenoh_session import open_session, timeouts_for_delay_ms
 from netem.playout import PlayoutBuffer
-from netem.release import DEFAULT_SPIN_NS, set_timerslack_ns
+from netem.release import DEFAULT_SPIN_NS
 
 KEY = "netem/bench/data"
 PAYLOAD_BYTES = 64
@@ -62,7 +63,7 @@ def publish(connect: str, count: int, rate_hz: float, delay_ms: float) -> None:
             if time.monotonic() > deadline:
                 raise SystemExit("bench publisher: no subscriber matched")
             time.sleep(0.01)
-        set_timerslack_ns(1)
+        set_timer_slack_ns(1)
         period_ns = round(1e9 / rate_hz)
         t = time.monotonic_ns()
         for seq in range(count):

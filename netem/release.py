@@ -8,8 +8,6 @@ kernel does not round its wake-ups up by the default 50 us. No asyncio timers on
 
 from __future__ import annotations
 
-import ctypes
-import ctypes.util
 import heapq
 import itertools
 import os
@@ -17,19 +15,10 @@ import threading
 import time
 from collections.abc import Callable
 
+from hil.loop import set_timer_slack_ns
 from netem.stats import Window
 
-PR_SET_TIMERSLACK = 29
 DEFAULT_SPIN_NS = 80_000
-
-
-def set_timerslack_ns(slack_ns: int = 1) -> bool:
-    """Set the calling thread's timer slack; False where prctl is unavailable (non-Linux)."""
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        return libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(slack_ns), 0, 0, 0) == 0
-    except (OSError, AttributeError):
-        return False
 
 
 def set_realtime(priority: int) -> bool:
@@ -88,7 +77,7 @@ class ReleaseThread:
         return len(self._heap)
 
     def _run(self) -> None:
-        set_timerslack_ns(1)
+        set_timer_slack_ns(1)
         self.realtime = set_realtime(self.rt_priority)
         monotonic_ns, _sleep = time.monotonic_ns, time.sleep
         while True:

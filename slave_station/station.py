@@ -7,17 +7,15 @@ blended in and out without a torque step, see `slave_station.safe_hold`); the dr
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 from collections.abc import Sequence
 from typing import Any
 
 from hil import wire
 from hil.can402.client import Feedback
-from hil.cli_errors import UsageError
 from hil.link import PeerLink
 from hil.servo import ServoAxis
-from hil.station import DelayStats, load_role_config, parse_options, run_station
+from hil.station import DelayStats, station_main
 from netem.playout import playout_hook
 from slave_station.config import SlaveStationConfig
 from slave_station.controller import SlaveController
@@ -94,12 +92,4 @@ class SlaveRole:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        opts, _args = parse_options("slave", argv)
-        config: SlaveStationConfig = load_role_config(SlaveStationConfig, opts.config)
-        if opts.rate_hz:
-            config = dataclasses.replace(config, rate_hz=opts.rate_hz)
-        return run_station(opts, SlaveRole(config), playout_hook(opts.playout_delay_ms))
-    except UsageError as exc:
-        sys.stderr.write(f"slave-station: error: {exc}\n")
-        return 2
+    return station_main("slave", SlaveStationConfig, SlaveRole, playout_hook, argv)

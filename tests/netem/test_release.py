@@ -5,7 +5,8 @@ from __future__ import annotations
 import threading
 import time
 
-from netem.release import ReleaseThread, set_timerslack_ns
+from hil.loop import set_timer_slack_ns
+from netem.release import ReleaseThread
 
 
 def _run_all(rt: ReleaseThread, n: int, timeout_s: float = 20.0) -> None:
@@ -65,4 +66,4 @@ def test_raising_action_is_counted_and_thread_survives() -> None:
 
 
 def test_timerslack_can_be_set_on_linux() -> None:
-    assert set_timerslack_ns(1)
+    assert set_timer_slack_ns(1)
