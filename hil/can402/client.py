@@ -111,7 +111,7 @@ class DriveClient:
         heartbeat_period_s: float = 0.1,
         heartbeat_timeout_s: float = 0.35,
         drive_heartbeat_s: float = 0.1,
-        rpdo_deadline_s: float = 0.05,
+        rpdo_deadline_s: float = 0.1,
         abort_option: int = 1,
         feedback_timeout_s: float | None = None,
         sdo_timeout_s: float = 0.5,
