@@ -382,19 +382,18 @@ class Cia402Drive:
     def _settle(self, now: float) -> None:
         """Advance the world to now with the torque held since the last settle.
 
-        Deterministic: by exactly the elapsed logical time. Real time: by the elapsed time in whole
-        TIME_QUANTUM_S (the remainder is carried to the next settle, so the world never drifts),
-        as full substeps of max_substep_s plus binary pieces of the quantum: a handful of distinct
-        step lengths, so the plant's per-step discretisation stays cached.
+        Deterministic: by exactly nominal_period_s per SYNC (as the offline engine does). Real time:
+        by the elapsed time in whole TIME_QUANTUM_S (the remainder is carried to the next settle, so
+        the world never drifts), as full substeps of max_substep_s plus binary pieces of the quantum:
+        a handful of distinct step lengths, so the plant's per-step discretisation stays cached.
         """
         if self._physics_s is None:
             if self._seen_sync:
                 self._physics_s = now  # the world's clock starts at the first SYNC
             return
-        if self.deterministic:
-            dt = now - self._physics_s
-            if dt > 0:
-                self.axis.advance(dt)
+        if self.deterministic:  # logical time moves only at SYNC, by one period: advance by exactly that
+            if now > self._physics_s:
+                self.axis.advance(self.nominal_period_s)
                 self._physics_s = now
             return
         ticks = int((now - self._physics_s) / TIME_QUANTUM_S)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 import struct
 
+import pytest
+
 from hil.can402.protocol import NmtCommand, State402
 from teleop.drive_cmd import build_axis
 
@@ -95,3 +97,17 @@ def test_state_reported_each_cycle(rig) -> None:
     c = rig.client()
     c.setup()
     assert c.sync().state == State402.OPERATION_ENABLED
+
+
+@pytest.mark.virtual_only
+def test_deterministic_world_steps_are_exactly_the_period(rig) -> None:
+    steps: list[float] = []
+    world = rig.drive.axis.world
+    original = world.advance
+    world.advance = lambda force, dt: (steps.append(dt), original(force, dt))  # type: ignore[method-assign]
+    c = rig.client()
+    c.setup()
+    for _ in range(50):
+        c.sync()
+        c.send_torque(3.0)
+    assert len(steps) == 49 and set(steps) == {1e-3}

@@ -72,7 +72,8 @@ def test_scenarios_on_udp_multicast(netns: str, tmp_path: Path) -> None:
     assert counts["failures"] == counts["errors"] == 0
     skipped = [c.get("name") for c in suite.iter("testcase") if c.find("skipped") is not None]
     virtual_only = {"test_real_time_drive_advances_by_elapsed_time_in_substeps",
-                    "test_optional_objects_a_drive_lacks_are_skipped"}  # fmt: skip
+                    "test_optional_objects_a_drive_lacks_are_skipped",
+                    "test_deterministic_world_steps_are_exactly_the_period"}  # fmt: skip
     assert set(skipped) <= virtual_only, skipped
     assert counts["tests"] - counts["skipped"] >= 80, counts
 
