@@ -85,6 +85,8 @@ def errors_vs_delay(rows: list[dict], group_names: list[str], out_dir: Path, tit
             ax.plot(x, y, "o-", label=name)
         if values_all and min(values_all) > 0 and max(values_all) > 10 * min(values_all):
             ax.set_yscale("log")
+        elif values_all and max(values_all) > 0:
+            ax.set_ylim(0, 1.1 * max(values_all))  # errors are >= 0: small differences are not blown up
         ax.set_xlabel("one-way delay T (ms)")
         ax.set_ylabel(label)
         ax.grid(True, which="both", alpha=0.3)
