@@ -1,13 +1,17 @@
 """A progress bar on stderr with an estimate of the time left (no dependency).
 
 On a terminal it is one line that updates in place; otherwise (a log file, CI) it prints a line at
-most every `every_s` seconds and always the last one.
+most every `every_s` seconds and always the last one. `ticking()` keeps it moving while an item
+runs for long (a real-time sweep case takes its whole duration).
 """
 
 from __future__ import annotations
 
+import contextlib
 import sys
+import threading
 import time
+from collections.abc import Iterator
 from typing import TextIO
 
 
@@ -33,6 +37,8 @@ class Progress:
         self.done = 0
         self._t0 = time.monotonic()
         self._last_print = -float("inf")
+        self._note = ""
+        self._lock = threading.Lock()
 
     def line(self, note: str = "") -> str:
         elapsed = time.monotonic() - self._t0
@@ -50,17 +56,38 @@ class Progress:
 
     def advance(self, note: str = "") -> None:
         """One more item is finished; `note` says which (shown at the end of the line)."""
-        self.done += 1
-        self.show(note)
+        with self._lock:
+            self.done += 1
+            self._note = note
+            self._show()
 
-    def show(self, note: str = "") -> None:
+    def _show(self) -> None:
         now = time.monotonic()
         last = self.done == self.total
         if self.tty:
-            self.stream.write("\r\x1b[2K" + self.line(note) + ("\n" if last else ""))
+            self.stream.write("\r\x1b[2K" + self.line(self._note) + ("\n" if last else ""))
         elif last or now - self._last_print >= self.every_s:
-            self.stream.write(self.line(note) + "\n")
+            self.stream.write(self.line(self._note) + "\n")
         else:
             return
         self._last_print = now
         self.stream.flush()
+
+    @contextlib.contextmanager
+    def ticking(self, interval_s: float = 1.0) -> Iterator[None]:
+        """Refresh the line (elapsed time) every interval_s from a background thread while inside."""
+        stop = threading.Event()
+
+        def tick() -> None:
+            while not stop.wait(interval_s):
+                with self._lock:
+                    if self.done < self.total:
+                        self._show()
+
+        thread = threading.Thread(target=tick, name="progress", daemon=True)
+        thread.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            thread.join()

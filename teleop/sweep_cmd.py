@@ -218,6 +218,7 @@ def _sweep(
     def on_done(case: Case, outcome: Outcome) -> None:
         metrics, failure = outcome
         row = case_row(case.case_id, case.params, metrics, failure)
+        row["code_version"] = spec["code_version"]  # a resumed sweep may mix versions: each row says which
         rows[case.case_id] = row
         write_results(tmp, header, list(rows.values()))  # what a killed sweep leaves behind is resumable
         label = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in case.params.items())
@@ -231,7 +232,8 @@ def _sweep(
     t0 = time.monotonic()
     interrupted = False
     try:
-        run_cases(todo, runner, tmp / "cases", workers, on_done)
+        with progress.ticking():
+            run_cases(todo, runner, tmp / "cases", workers, on_done)
     except KeyboardInterrupt:
         interrupted = True
         sys.stderr.write("\nteleop sweep: interrupted; writing the cases done so far\n")

@@ -107,7 +107,9 @@ def test_resume_runs_only_the_cases_not_done(tmp_path):
     rows = json.loads((out / "results.json").read_text())["rows"]
     assert [row["case_id"] for row in rows] == list(first)  # same cases, same ids, same order
     assert all(row["status"] == "ok" for row in rows)
-    assert rows == list(first.values())  # the engine is deterministic: the rerun cases match
+    # the engine is deterministic: the rerun cases match (the code version may move on in between)
+    assert [{**row, "code_version": None} for row in rows] == [{**row, "code_version": None} for row in first.values()]
+    assert all(row["code_version"] for row in rows)
     assert (out / "cases" / rows[0]["case_id"] / "metrics.json").stat().st_ino == kept_inode  # not rerun
     assert not list(tmp_path.glob("sw.*")), "no temporary or old directory left behind"
 

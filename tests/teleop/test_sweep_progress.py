@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import re
+import time
 
 from teleop.progress import Progress, format_duration
 
@@ -36,6 +37,21 @@ def test_elsewhere_lines_are_periodic_and_the_last_always_shows():
     lines = out.getvalue().splitlines()
     assert len(lines) == 2 and lines[0].startswith("sweep [########................] 1/3")
     assert re.search(r"3/3, \d+ s elapsed, done$", lines[1])
+
+
+def test_ticking_keeps_the_line_moving_while_an_item_runs():
+    out = Terminal()
+    p = Progress(2, "sweep", stream=out)
+    with p.ticking(0.01):
+        deadline = time.monotonic() + 30
+        while out.getvalue().count("\r") < 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        p.advance("first")
+    assert out.getvalue().count("\r") >= 3
+    assert re.search(r"0/2, \d+ s elapsed, estimating", out.getvalue())
+    frozen = out.getvalue()
+    time.sleep(0.05)
+    assert out.getvalue() == frozen  # the ticker stops at the end of the block
 
 
 def test_durations():
