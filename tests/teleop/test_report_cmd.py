@@ -16,12 +16,12 @@ def teleop(*args):
     return subprocess.run([sys.executable, "-m", "teleop", *args], capture_output=True, text=True, timeout=120)
 
 
-def test_report_of_a_simulate_run(tmp_path):
+def test_report_of_a_simulate_run(tmp_path, capsys):
     run = tmp_path / "run"
-    assert teleop("simulate", "--delay-ms", "100", "--duration", "2", "--no-plots", "--out", str(run)).returncode == 0
-    r = teleop("report", str(run))
-    assert r.returncode == 0, r.stderr
-    assert str(run / "report.md") in r.stdout
+    assert main(["simulate", "--delay-ms", "100", "--duration", "2", "--no-plots", "--out", str(run)]) == 0
+    capsys.readouterr()
+    assert main(["report", str(run)]) == 0
+    assert str(run / "report.md") in capsys.readouterr().out
     report = (run / "report.md").read_text()
     metrics = json.loads((run / "metrics.json").read_text())
     assert report.startswith("# Run run\n") and "offline engine, T = 100 ms" in report
@@ -35,11 +35,10 @@ def test_report_of_a_simulate_run(tmp_path):
 
 def test_report_of_a_sweep(tmp_path):
     sweep = tmp_path / "sw"
-    r = teleop("sweep", "--delays-ms", "0,100", "--param", "rate_hz=500,1000", "--duration", "2", "--workers", "1",
-               "--no-plots", "--out", str(sweep))  # fmt: skip
-    assert r.returncode == 0, r.stderr
+    assert main(["sweep", "--delays-ms", "0,100", "--param", "rate_hz=500,1000", "--duration", "2", "--workers", "1",
+                 "--no-plots", "--out", str(sweep)]) == 0  # fmt: skip
     assert not (sweep / "position_error_vs_delay.png").exists()
-    r = teleop("report", str(sweep))
+    r = teleop("report", str(sweep))  # the console script, once
     assert r.returncode == 0, r.stderr
     report = (sweep / "report.md").read_text()
     assert "Mode: sim" in report and "swept: delay_ms, rate_hz" in report and "4 ok" in report
@@ -67,6 +66,7 @@ def test_bad_run_directories(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("args", [[], ["a", "b"]])
-def test_wrong_arguments(args):
-    r = teleop("report", *args)
-    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+def test_wrong_arguments(args, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["report", *args])
+    assert exc.value.code == 2 and len(capsys.readouterr().err.strip().splitlines()) == 1

@@ -17,7 +17,7 @@ def teleop(*args):
 
 def test_view_opens_the_runs_recording_in_the_rerun_viewer(tmp_path):
     run = tmp_path / "run"
-    assert teleop("simulate", "--duration", "1.5", "--no-plots", "--out", str(run)).returncode == 0
+    assert main(["simulate", "--duration", "1.5", "--no-plots", "--out", str(run)]) == 0
     r = teleop("view", str(run), "--print-command")
     assert r.returncode == 0, r.stderr
     viewer, *paths = shlex.split(r.stdout.strip())
@@ -29,15 +29,15 @@ def test_view_opens_the_runs_recording_in_the_rerun_viewer(tmp_path):
 
 def test_view_of_a_sweep_opens_every_case(tmp_path, capsys):
     sweep = tmp_path / "sw"
-    r = teleop("sweep", "--delays-ms", "0,100", "--duration", "1.5", "--workers", "1", "--no-plots", "--out",
-               str(sweep))  # fmt: skip
-    assert r.returncode == 0, r.stderr
+    assert main(["sweep", "--delays-ms", "0,100", "--duration", "1.5", "--workers", "1", "--no-plots", "--out",
+                 str(sweep)]) == 0  # fmt: skip
+    capsys.readouterr()
     assert main(["view", str(sweep), "--print-command"]) == 2  # no recordings without --keep-traces
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no recording.rrd (sim sweeps keep recordings with --keep-traces)" in err[0]
-    r = teleop("sweep", "--delays-ms", "0,100", "--duration", "1.5", "--workers", "1", "--no-plots",
-               "--keep-traces", "--out", str(tmp_path / "sw2"))  # fmt: skip
-    assert r.returncode == 0, r.stderr
+    assert main(["sweep", "--delays-ms", "0,100", "--duration", "1.5", "--workers", "1", "--no-plots",
+                 "--keep-traces", "--out", str(tmp_path / "sw2")]) == 0  # fmt: skip
+    capsys.readouterr()
     assert main(["view", str(tmp_path / "sw2"), "--print-command"]) == 0
     _, *paths = shlex.split(capsys.readouterr().out.strip())
     ids = sorted(row["case_id"] for row in json.loads((tmp_path / "sw2" / "results.json").read_text())["rows"])
