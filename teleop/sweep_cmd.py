@@ -245,7 +245,7 @@ def _sweep(
     counts = {s: sum(r["status"] == s for r in final) for s in ("ok", "unstable", "failed", "pending")}
     summary = ", ".join(f"{n} {s}" for s, n in counts.items() if n)
     print(f"teleop sweep: {len(final)} cases ({summary}) in {format_duration(time.monotonic() - t0)} -> {out}")
-    if interrupted or counts["pending"]:
-        print(f"teleop sweep: continue with: teleop sweep --resume {out}")
+    if interrupted or counts["pending"] or counts["failed"]:
+        print(f"teleop sweep: run the cases not done with: teleop sweep --resume {out}")
     return 130 if interrupted else 1 if counts["failed"] else 0
 

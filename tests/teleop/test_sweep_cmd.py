@@ -131,7 +131,7 @@ def test_ctrl_c_keeps_the_cases_done_and_resume_finishes(tmp_path):
         if p.poll() is None:
             p.kill()
     assert p.returncode == 130, stdout + stderr
-    assert "continue with: teleop sweep --resume" in stdout
+    assert f"run the cases not done with: teleop sweep --resume {out}" in stdout
     statuses = Counter(row["status"] for row in json.loads((out / "results.json").read_text())["rows"])
     assert statuses["ok"] >= 1 and statuses["pending"] >= 1 and sum(statuses.values()) == 8
     r = sweep("--resume", str(out), "--no-plots", "--workers", "1")
