@@ -66,8 +66,9 @@ def test_watchdog_holds_then_resumes_after_master_restart(launcher, tmp_path):
     assert np.all(w[after_kill & (age > 11.0) & (age < 500.0)] < 1.0)
     assert np.all(w[after_kill & (age > 10.0 + 100.0 + 5.0) & (age < 500.0)] == 0.0)
     window = (t > t_last - 0.01) & (t < t_last + 0.2)
-    du = np.abs(np.diff(tr["u_s"][window]))
-    assert du.max() < 1.0, f"torque step of {du.max():.2f} N in one cycle entering the hold"
+    # no torque step: per period of 1 ms (an overrun makes a longer cycle, and the ramp runs on time)
+    du_per_ms = np.abs(np.diff(tr["u_s"][window])) / (np.diff(t[window]) * 1e3)
+    assert du_per_ms.max() < 1.0, f"torque step of {du_per_ms.max():.2f} N per ms entering the hold"
     # resumed with the second master: tracking again (full weight) for a while after the gap
     assert np.count_nonzero(w[first:] == 1.0) > 1000
     # the killed master's trace is readable up to its last second
