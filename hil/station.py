@@ -329,8 +329,14 @@ def _run_loop(
     trace = TraceQueue(sink)
     period = 1.0 / role.rate_hz
 
+    faults_seen = [client.fault_count]
+
     def cycle(k: int, deadline_ns: int) -> None:
         fb = client.sync()
+        if client.fault_count != faults_seen[0]:
+            faults_seen[0] = client.fault_count
+            emcy = f" (EMCY 0x{client.emcys[-1].code:04X})" if client.emcys else ""
+            _log(role.role, f"drive fault at t = {k * period:.3f} s{emcy}: torque is off")
         torque, row = role.cycle(k * period, fb, link, time.monotonic_ns())
         client.send_torque(torque)
         trace.put((*row, loop.late_ns * 1e-3, time.time()))

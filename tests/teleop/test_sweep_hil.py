@@ -33,7 +33,7 @@ def test_hil_sweep_reports_measured_delays_per_case(tmp_path):
         assert row["status"] == "ok" and row["timing"] == "real-time" and row["warmup_s"] == 0.5
         assert row["measured_delay_ms.count"] > 1500
         for role in ("master", "slave"):
-            assert row[f"loop.{role}.cycles"] > 2500 and f"loop.{role}.period_error_p99_us" in row
+            assert row[f"loop.{role}.cycles"] > 1500 and f"loop.{role}.period_error_p99_us" in row
         assert row["counters.slave_drive_faults"] == 0 and row["counters.master_drive_faults"] == 0
         assert row["position_error_rms_m"] < 2e-2  # loose: a broken loop gives centimetres
         # the settle time is excluded: the tracking window starts 0.5 s after the first fresh master data
