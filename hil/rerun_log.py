@@ -33,8 +33,9 @@ PANELS = (
 )
 
 
-def blueprint() -> rrb.Blueprint:
-    views = [rrb.TimeSeriesView(name=name, contents=contents) for name, contents in PANELS]
+def blueprint(panels: Sequence[tuple[str, list[str]]] = PANELS) -> rrb.Blueprint:
+    """A grid of time series views, one per panel (name, entity paths)."""
+    views = [rrb.TimeSeriesView(name=name, contents=contents) for name, contents in panels]
     return rrb.Blueprint(rrb.Grid(*views, grid_columns=2), collapse_panels=True)
 
 

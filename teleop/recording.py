@@ -14,21 +14,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-APPLICATION_ID = "teleop-hil"
-
-PANELS = (
-    ("Positions (m)", ["/master/x_m", "/slave/x_s"]),
-    ("Forces (N)", ["/master/f_h", "/slave/f_e"]),
-    ("Errors e_p (m), e_f (N)", ["/errors/e_p", "/errors/e_f"]),
-    ("Control u_m, u_s (N)", ["/master/u_m", "/slave/u_s"]),
-    ("Measured one-way delay (ms)", ["/master/rx_delay_ms", "/slave/rx_delay_ms"]),
-    ("Loop period error (us)", ["/master/period_error_us", "/slave/period_error_us"]),
-)
-
-
-def blueprint() -> rrb.Blueprint:
-    views = [rrb.TimeSeriesView(name=name, contents=contents) for name, contents in PANELS]
-    return rrb.Blueprint(rrb.Grid(*views, grid_columns=2), collapse_panels=True)
+from hil.rerun_log import APPLICATION_ID, PANELS, blueprint
 
 
 def write_recording(path: Path, recording_id: str, series: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
@@ -47,9 +33,7 @@ def simulation_series(trace: dict[str, np.ndarray]) -> dict[str, tuple[np.ndarra
 
 def write_simulation_recording(path: Path, recording_id: str, trace: dict[str, np.ndarray]) -> None:
     """An offline run as a recording laid out as the paper's Figs. 2-5 (the panels that apply to it)."""
-    views = [rrb.TimeSeriesView(name=name, contents=contents) for name, contents in PANELS[:4]]
-    bp = rrb.Blueprint(rrb.Grid(*views, grid_columns=2), collapse_panels=True)
-    _write(path, recording_id, simulation_series(trace), bp)
+    _write(path, recording_id, simulation_series(trace), blueprint(PANELS[:4]))
 
 
 def _write(
