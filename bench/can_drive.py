@@ -1,6 +1,8 @@
 """One emulated CiA 402 drive and its DriveClient at 1 kHz: SYNC-to-feedback latency, CPU, bus load.
 
-virtual: drive and client in this process (the stations' default). udp_multicast: the drive is
+inproc: drive and client in this process on `hil.can402.inproc` (the stations' default: the drive
+answers in the sender's thread). virtual: the same on python-can's virtual bus (the drive behind a
+Notifier thread). udp_multicast: the drive is
 `python -m teleop.drive_cmd` in another process and the client runs in a child of this script,
 both inside a fresh network namespace with only loopback (needs root; skipped otherwise).
 Latency is from just before SYNC is sent to the last TPDO of the cycle received (client side); the
@@ -88,10 +90,10 @@ def _loop(client: DriveClient, seconds: float, period_s: float = 1e-3) -> dict[s
     }
 
 
-def bench_virtual(seconds: float) -> dict[str, object]:
+def bench_in_process(seconds: float, interface: str) -> dict[str, object]:
     axis = build_axis("slave")
-    with EmulatedDrive("bench-can-drive", NODE, axis) as drive:
-        bus = can.Bus(channel="bench-can-drive", interface="virtual")
+    with EmulatedDrive("bench-can-drive", NODE, axis, interface=interface) as drive:
+        bus = can.Bus(channel="bench-can-drive", interface=interface)
         try:
             r = _loop(DriveClient(bus, NODE, axis.scaling, feedback_timeout_s=FEEDBACK_TIMEOUT_S), seconds)
         finally:
@@ -272,7 +274,7 @@ def bus_load(rate_hz: float = 1000.0, bitrate: float = 1e6) -> dict[str, object]
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=5.0, help="length of each 1 kHz run (s)")
-    ap.add_argument("--interfaces", default="virtual,udp_multicast")
+    ap.add_argument("--interfaces", default="inproc,virtual,udp_multicast")
     ap.add_argument("--repeats", type=int, default=3, help="runs per interface (the median CPU run is shown)")
     ap.add_argument("--inner-udp", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -282,8 +284,10 @@ def main() -> None:
         return
     out: dict[str, object] = {"load_avg_1min_before": os.getloadavg()[0], "cpu_count": os.cpu_count()}
     for interface in args.interfaces.split(","):
-        fn = bench_virtual if interface == "virtual" else bench_udp
-        out[interface] = _median_run(fn, args.seconds, args.repeats)
+        if interface == "udp_multicast":
+            out[interface] = _median_run(bench_udp, args.seconds, args.repeats)
+        else:
+            out[interface] = _median_run(lambda s, i=interface: bench_in_process(s, i), args.seconds, args.repeats)
     out["python_can_virtual_floor"] = bench_floor(args.seconds)
     out["bus_load_1mbit"] = bus_load()
     print(json.dumps(out, indent=2))

@@ -1,8 +1,9 @@
 """Test rig for the CiA 402 drive: the drive under test and the test's own connection to its bus.
 
-CAN402_TEST_INTERFACE selects the backend: `virtual` (default; the drive in this process) or
-`udp_multicast` (the drive runs as `teleop drive` in another process; only run inside a network
-namespace, see test_can402_udp_multicast.py). Scenario tests use only the bus, so they run on both.
+CAN402_TEST_INTERFACE selects the backend: `virtual` (default) or `inproc` (the drive in this
+process, on that python-can interface), or `udp_multicast` (the drive runs as `teleop drive` in
+another process; only inside a network namespace, see test_can402_udp_multicast.py). Scenario tests
+use only the bus, so they run on all three.
 """
 
 from __future__ import annotations
@@ -34,14 +35,14 @@ _channels = itertools.count()
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    config.addinivalue_line("markers", "virtual_only: needs the drive in the test's process")
+    config.addinivalue_line("markers", "in_process_only: needs the drive in the test's process")
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    if INTERFACE != "virtual":
-        skip = pytest.mark.skip(reason=f"needs the drive in this process (interface {INTERFACE})")
+    if INTERFACE == "udp_multicast":
+        skip = pytest.mark.skip(reason="needs the drive in this process")
         for item in items:
-            if "virtual_only" in item.keywords:
+            if "in_process_only" in item.keywords:
                 item.add_marker(skip)
 
 
@@ -135,10 +136,10 @@ def make_rig() -> Iterator[Callable[..., Rig]]:
 
     def make(side: str = "slave", deterministic: bool = True, node_id: int = 5) -> Rig:
         axis = build_axis(side)
-        if INTERFACE == "virtual":
+        if INTERFACE != "udp_multicast":
             channel = f"can402-test-{os.getpid()}-{next(_channels)}"
-            drive = EmulatedDrive(channel, node_id, axis, deterministic=deterministic)
-            bus = can.Bus(channel=channel, interface="virtual")
+            drive = EmulatedDrive(channel, node_id, axis, interface=INTERFACE, deterministic=deterministic)
+            bus = can.Bus(channel=channel, interface=INTERFACE)
             cleanups.append(drive.close)
             cleanups.append(bus.shutdown)
             return Rig(bus, node_id, axis.scaling, drive.node)

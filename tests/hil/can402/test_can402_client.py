@@ -110,7 +110,7 @@ def test_invalid_ids_refused() -> None:
         DriveClient(None, 5, DriveScaling(), client_node_id=5)  # type: ignore[arg-type]
 
 
-@pytest.mark.virtual_only
+@pytest.mark.in_process_only
 def test_optional_objects_a_drive_lacks_are_skipped(rig) -> None:
     entries = rig.drive.od.entries
     del entries[(0x1016, 1)], entries[(0x1400, 5)], entries[(0x6007, 0)]

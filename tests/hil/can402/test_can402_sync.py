@@ -99,7 +99,7 @@ def test_state_reported_each_cycle(rig) -> None:
     assert c.sync().state == State402.OPERATION_ENABLED
 
 
-@pytest.mark.virtual_only
+@pytest.mark.in_process_only
 def test_deterministic_world_steps_are_exactly_the_period(rig) -> None:
     steps: list[float] = []
     world = rig.drive.axis.world

@@ -1,4 +1,5 @@
-"""The scenario tests again on `udp_multicast`, with the drive in another process, inside a network
+"""The scenario tests again on the other interfaces: `inproc` (the stations' default: the drive answers
+in the sender's thread) and `udp_multicast`, with the drive in another process, inside a network
 namespace that has only loopback (python-can's udp_multicast sends on the default-route interface)."""
 
 from __future__ import annotations
@@ -31,8 +32,33 @@ SCENARIOS = [
 ]
 
 pytestmark = pytest.mark.skipif(
-    os.environ.get("CAN402_TEST_INTERFACE", "virtual") != "virtual", reason="already inside the udp run"
+    os.environ.get("CAN402_TEST_INTERFACE", "virtual") != "virtual", reason="already inside an inner run"
 )
+IN_PROCESS_ONLY = {
+    "test_real_time_drive_advances_by_elapsed_time_in_substeps",
+    "test_optional_objects_a_drive_lacks_are_skipped",
+    "test_deterministic_world_steps_are_exactly_the_period",
+}
+
+
+def _run_scenarios(interface: str, report: Path, prefix: list[str]) -> dict:
+    """Run the scenario modules with CAN402_TEST_INTERFACE=interface; return counts and skipped names."""
+    env = {**os.environ, "CAN402_TEST_INTERFACE": interface}
+    cmd = [*prefix, sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", f"--junitxml={report}",
+           *[str(HERE / s) for s in SCENARIOS]]  # fmt: skip
+    run = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
+    suite = ET.parse(report).getroot().find("testsuite")
+    assert suite is not None
+    counts = {k: int(suite.get(k, "0")) for k in ("tests", "failures", "errors", "skipped")}
+    assert counts["failures"] == counts["errors"] == 0
+    skipped = {c.get("name", "") for c in suite.iter("testcase") if c.find("skipped") is not None}
+    return {**counts, "skipped_names": skipped}
+
+
+def test_scenarios_on_inproc(tmp_path: Path) -> None:
+    r = _run_scenarios("inproc", tmp_path / "inproc.xml", [])
+    assert r["skipped"] == 0 and r["tests"] >= 90, r
 
 
 def _ip(*args: str) -> subprocess.CompletedProcess:
@@ -60,22 +86,9 @@ def netns() -> Iterator[str]:
 
 
 def test_scenarios_on_udp_multicast(netns: str, tmp_path: Path) -> None:
-    report = tmp_path / "udp.xml"
-    env = {**os.environ, "CAN402_TEST_INTERFACE": "udp_multicast"}
-    cmd = ["ip", "netns", "exec", netns, sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-           f"--junitxml={report}", *[str(HERE / s) for s in SCENARIOS]]
-    run = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
-    suite = ET.parse(report).getroot().find("testsuite")
-    assert suite is not None
-    counts = {k: int(suite.get(k, "0")) for k in ("tests", "failures", "errors", "skipped")}
-    assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
-    assert counts["failures"] == counts["errors"] == 0
-    skipped = [c.get("name") for c in suite.iter("testcase") if c.find("skipped") is not None]
-    virtual_only = {"test_real_time_drive_advances_by_elapsed_time_in_substeps",
-                    "test_optional_objects_a_drive_lacks_are_skipped",
-                    "test_deterministic_world_steps_are_exactly_the_period"}  # fmt: skip
-    assert set(skipped) <= virtual_only, skipped
-    assert counts["tests"] - counts["skipped"] >= 80, counts
+    r = _run_scenarios("udp_multicast", tmp_path / "udp.xml", ["ip", "netns", "exec", netns])
+    assert r["skipped_names"] <= IN_PROCESS_ONLY, r
+    assert r["tests"] - r["skipped"] >= 80, r
 
 
 def test_teleop_drive_command_on_udp_multicast(netns: str) -> None:
