@@ -221,11 +221,11 @@ class DriveClient:
         deadline = time.monotonic() + timeout_s
         while not done():
             remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                return False
-            msg = self.bus.recv(remaining)
+            msg = self.bus.recv(max(0.0, remaining))  # past the deadline, still take what is queued
             if msg is not None:
                 self._dispatch(msg)
+            elif remaining <= 0:
+                return False
         return True
 
     # ---- SDO and NMT ------------------------------------------------------------------------
@@ -345,11 +345,11 @@ class DriveClient:
         recv, dispatch = self.bus.recv, self._dispatch
         while len(got) < 2:
             remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                break
-            msg = recv(remaining)
+            msg = recv(max(0.0, remaining))  # past the deadline, still take what is already queued
             if msg is not None:
                 dispatch(msg)
+            elif remaining <= 0:
+                break
         complete = len(got) == 2
         self._late = not complete
         if not complete:

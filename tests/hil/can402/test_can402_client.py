@@ -134,3 +134,22 @@ def test_shutdown_leaves_a_faulted_drive_in_fault(rig) -> None:
     c.shutdown()
     assert c.state == State402.FAULT
     assert rig.sdo.read(0x6071, 0, "h") == 0
+
+
+def test_frames_already_queued_count_even_past_the_deadline() -> None:
+    """With a zero feedback timeout the cycle is complete if the TPDOs are already queued (on inproc
+    the drive answers inside the SYNC's send): a preempted station must not drop them."""
+    axis = build_axis("slave")
+    with EmulatedDrive("can402-client-queued", 4, axis, interface="inproc", deterministic=True):
+        bus = can.Bus(channel="can402-client-queued", interface="inproc")
+        try:
+            c = DriveClient(bus, 4, axis.scaling, feedback_timeout_s=0.0)
+            c.setup()
+            fbs = []
+            for _ in range(20):
+                fbs.append(c.sync())
+                c.send_torque(10.0)
+            assert all(fb.complete for fb in fbs) and c.missed_feedback == 0
+            assert fbs[-1].torque_n == 10.0
+        finally:
+            bus.shutdown()
