@@ -42,6 +42,7 @@ from hil.servo import ServoAxis
 from hil.wire import DEFAULT_PREFIX
 from hil.zenoh_session import check_endpoint, open_session
 
+SPIN_US = 50.0  # measured: 100 us busy-waits of three processes on 2 cores delay each other's wake-ups
 EXIT_NO_PEER = 3
 EXIT_DRIVE = 4
 
@@ -95,6 +96,7 @@ class StationOptions:
     rerun_connect: str | None
     rerun_save: bool
     rerun_recording_id: str | None
+    spin_us: float
 
 
 def build_parser(role: str) -> OneLineArgumentParser:
@@ -126,6 +128,10 @@ def build_parser(role: str) -> OneLineArgumentParser:
     p.add_argument(
         "--playout-delay-ms", type=non_negative_float, metavar="MS",
         help="release each received state at its send time + MS (netem playout; needs synchronised clocks)",
+    )  # fmt: skip
+    p.add_argument(
+        "--spin-us", type=non_negative_float, default=SPIN_US, metavar="US",
+        help=f"busy-wait the last US before each deadline ({SPIN_US:g}); more is steadier but costs CPU",
     )  # fmt: skip
     p.add_argument("--rerun-connect", metavar="URL", help="log live to a Rerun viewer (rerun+http://HOST:9876/proxy)")
     p.add_argument("--rerun-save", action="store_true", help="log to <out>/<role>.rrd at full rate")
@@ -164,6 +170,7 @@ def parse_options(role: str, argv: Sequence[str] | None) -> tuple[StationOptions
         rerun_connect=args.rerun_connect,
         rerun_save=args.rerun_save,
         rerun_recording_id=args.rerun_recording_id,
+        spin_us=args.spin_us,
     )
     return opts, args
 
@@ -341,7 +348,7 @@ def _run_loop(
         client.send_torque(torque)
         trace.put((*row, loop.late_ns * 1e-3, time.time()))
 
-    loop = CycleLoop(cycle, role.rate_hz, duration_s=opts.duration_s)
+    loop = CycleLoop(cycle, role.rate_hz, duration_s=opts.duration_s, spin_us=opts.spin_us)
     loop_holder.append(loop)
     if stop.is_set():
         loop.stop()

@@ -13,11 +13,8 @@ def test_through_can_matches_the_direct_engine(delay_ms):
     sc = Scenario(delay_ms=delay_ms, duration_s=10.0)
     direct = simulate(sc)
     via_can = simulate(sc, through_can=True)
-    # identical sample by sample until floating-point differences in the drive's logical clock grow
-    np.testing.assert_array_equal(direct.trace["x_s"][:1000], via_can.trace["x_s"][:1000])
-    d, c = direct.metrics, via_can.metrics
-    assert c["stable"]
-    assert c["position_error_rms_m"] == pytest.approx(d["position_error_rms_m"], rel=0.03)
-    assert c["force_error_rms_n"] == pytest.approx(d["force_error_rms_n"], rel=0.03)
-    assert c["master_control_effort_rms_n"] == pytest.approx(d["master_control_effort_rms_n"], rel=0.01)
-    assert c["slave_control_effort_rms_n"] == pytest.approx(d["slave_control_effort_rms_n"], rel=0.01)
+    # the same timing and quantisation: identical sample by sample
+    for column in ("x_m", "f_h", "u_m", "x_s", "f_e", "u_s"):
+        np.testing.assert_array_equal(direct.trace[column], via_can.trace[column])
+    assert via_can.metrics["stable"]
+    assert via_can.metrics == direct.metrics
