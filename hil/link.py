@@ -23,10 +23,12 @@ import contextlib
 import os
 import threading
 import time
+from array import array
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
 import zenoh
 
 from hil import wire
@@ -62,6 +64,29 @@ class Received:
     recv_mono_ns: int  # time.monotonic_ns() at delivery (for ages and watchdogs)
 
 
+class DelayStats:
+    """One-way delays (s) of received messages (receive time minus the sender's send time), for
+    p50/p99/max in ms."""
+
+    def __init__(self) -> None:
+        self._values = array("d")
+
+    def add(self, delay_s: float) -> None:
+        self._values.append(delay_s)
+
+    def summary_ms(self) -> dict[str, float | int]:
+        if not self._values:
+            return {"count": 0}
+        v = np.frombuffer(self._values, dtype=np.float64) * 1e3
+        return {
+            "count": int(v.size),
+            "p50": float(np.percentile(v, 50)),
+            "p99": float(np.percentile(v, 99)),
+            "max": float(v.max()),
+            "min": float(v.min()),
+        }
+
+
 class Inbox:
     """Validates payloads of one message type from one peer and keeps the newest valid one."""
 
@@ -70,6 +95,7 @@ class Inbox:
         self.newest: Received | None = None
         self.accepted = 0
         self.peer_restarts = 0  # new boot_id seen after a first one
+        self.delays = DelayStats()  # of every accepted message
         self.dropped: dict[str, int] = dict.fromkeys(DROP_REASONS, 0)
         self._boot: int | None = None
         self._last_seq = 0
@@ -94,7 +120,9 @@ class Inbox:
                 self.dropped[reason] += 1
                 return
             self.accepted += 1
-            self.newest = Received(msg, time.time_ns(), time.monotonic_ns())
+            received = Received(msg, time.time_ns(), time.monotonic_ns())
+            self.delays.add((received.recv_time_ns - msg.send_time_ns) * 1e-9)
+            self.newest = received
 
     def _check_seq(self, boot: int, seq: int) -> str | None:
         if boot == self._boot:

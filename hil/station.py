@@ -20,14 +20,12 @@ import signal
 import sys
 import threading
 import time
-from array import array
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
 import can
-import numpy as np
 
 from hil.can402.client import DriveClient, Feedback
 from hil.can402.host import EmulatedDrive
@@ -205,28 +203,6 @@ def load_role_config(cls: type, path: str | None) -> Any:
         raise UsageError(str(exc)) from None
 
 
-class DelayStats:
-    """One-way delays (s) of received messages, for p50/p99/max in ms."""
-
-    def __init__(self) -> None:
-        self._values = array("d")
-
-    def add(self, delay_s: float) -> None:
-        self._values.append(delay_s)
-
-    def summary_ms(self) -> dict[str, float | int]:
-        if not self._values:
-            return {"count": 0}
-        v = np.frombuffer(self._values, dtype=np.float64) * 1e3
-        return {
-            "count": int(v.size),
-            "p50": float(np.percentile(v, 50)),
-            "p99": float(np.percentile(v, 99)),
-            "max": float(v.max()),
-            "min": float(v.min()),
-        }
-
-
 def _log(role: str, text: str) -> None:
     sys.stderr.write(f"{role}-station: {text}\n")
     sys.stderr.flush()
@@ -298,6 +274,8 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
                 "emcy": [f"0x{e.code:04X}" for e in client.emcys],
             }
         summary["link"] = {**link.counters(), "peer_lost": link.peer_lost, "peer_appeared": link.peer_appeared}
+        # one-way delay of every accepted peer state: receive time minus the sender's send time
+        summary[f"measured_delay_{link.peer}_to_{role.role}_ms"] = link.state_inbox.delays.summary_ms()
         link.close()
         if receive_hook is not None:
             receive_hook.stop()

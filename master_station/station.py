@@ -16,7 +16,7 @@ from hil import wire
 from hil.can402.client import Feedback
 from hil.link import PeerLink
 from hil.servo import ServoAxis
-from hil.station import DelayStats, station_main
+from hil.station import station_main
 from master_station.config import MasterStationConfig
 from master_station.controller import MasterController
 from master_station.operator import make_profile
@@ -36,10 +36,8 @@ class MasterRole:
         self.scaling = config.master_drive
         self.controller = MasterController(config.master, 1.0 / config.rate_hz)
         self.slave_timeout_ns = int(slave_timeout_s * 1e9)
-        self.delays = DelayStats()
         self.slave_lost_events = 0
         self._slave_fresh = False
-        self._last_seq = 0
         self._t_prev: float | None = None
 
     def make_axis(self) -> ServoAxis:
@@ -59,14 +57,11 @@ class MasterRole:
             msg = rx.msg
             x_s, f_e = msg.x_s, msg.f_e
             delay_ms = (rx.recv_time_ns - msg.send_time_ns) * 1e-6
-            if msg.seq != self._last_seq:
-                self._last_seq = msg.seq
-                self.delays.add(delay_ms * 1e-3)
             fresh = now_mono_ns - rx.recv_mono_ns < self.slave_timeout_ns and link.peer_alive
         if self._slave_fresh and not fresh:
             self.slave_lost_events += 1
             sys.stderr.write(f"master-station: slave lost at t = {t_s:.3f} s\n")
-        elif fresh and not self._slave_fresh and self._last_seq:
+        elif fresh and not self._slave_fresh:
             sys.stderr.write(f"master-station: slave data at t = {t_s:.3f} s\n")
         self._slave_fresh = fresh
         row = (t_s, fb.position_m, fb.velocity_mps, fb.force_n, cmd.u_n, cmd.s, x_s, f_e, delay_ms, float(fresh))
@@ -75,7 +70,6 @@ class MasterRole:
     def summary(self) -> dict[str, Any]:
         return {
             "slave_lost_events": self.slave_lost_events,
-            "measured_delay_slave_to_master_ms": self.delays.summary_ms(),
         }
 
 

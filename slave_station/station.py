@@ -15,7 +15,7 @@ from hil import wire
 from hil.can402.client import Feedback
 from hil.link import PeerLink
 from hil.servo import ServoAxis
-from hil.station import DelayStats, station_main
+from hil.station import station_main
 from netem.playout import playout_hook
 from slave_station.config import SlaveStationConfig
 from slave_station.controller import SlaveController
@@ -39,9 +39,6 @@ class SlaveRole:
         self.controller = SlaveController(config.slave)
         self.hold = SafeHold(config.safe_hold, 1.0 / config.rate_hz)
         self.watchdog_ns = int(config.safe_hold.watchdog_s * 1e9)
-        self.delays = DelayStats()
-        self._last_seq = 0
-        self._last_boot = 0
         self.first_data_t_s: float | None = None
 
     def make_axis(self) -> ServoAxis:
@@ -63,9 +60,6 @@ class SlaveRole:
             age_ms = age_ns * 1e-6
             delay_ms = (rx.recv_time_ns - msg.send_time_ns) * 1e-6
             fresh = age_ns < self.watchdog_ns
-            if (msg.boot_id, msg.seq) != (self._last_boot, self._last_seq):
-                self._last_boot, self._last_seq = msg.boot_id, msg.seq
-                self.delays.add(delay_ms * 1e-3)
             echo = (msg.seq, msg.send_time_ns, rx.recv_time_ns)
             if fresh and self.first_data_t_s is None:
                 self.first_data_t_s = t_s
@@ -87,7 +81,6 @@ class SlaveRole:
         return {
             "watchdog_events": self.hold.events,
             "first_master_data_t_s": self.first_data_t_s,
-            "measured_delay_master_to_slave_ms": self.delays.summary_ms(),
         }
 
 

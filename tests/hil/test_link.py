@@ -143,6 +143,7 @@ def test_peer_restart_is_accepted_and_stale_boot_dropped(pair: Pair) -> None:
     assert wait_for(lambda: not slave.peer_alive)
     second = pair.start_master()
     assert second.boot_id != old_boot
+    assert wait_for(lambda: second.matched)  # a sample published before the match would be lost
     second.publish(master_state(1))  # seq restarts at 1 under a new boot_id
     assert wait_for(lambda: slave.state_inbox.accepted == 6)
     got = slave.take()
