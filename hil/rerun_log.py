@@ -48,7 +48,8 @@ class RerunSink:
     """A trace sink (append / flush / close, like `hil.record.TraceWriter`) that logs to Rerun.
 
     columns: the trace's column names; `wall_time_s` (s since the epoch) must be one of them.
-    logged: the columns to send (default: all but the time columns).
+    logged: the columns to send (default: those of the blueprint's panels that are in the trace, plus
+    the slave's hold weight): few columns keep the writer thread's share of the GIL small.
     """
 
     def __init__(
@@ -61,12 +62,13 @@ class RerunSink:
         connect_url: str | None = None,
         live_hz: float = 100.0,
         rate_hz: float = 1000.0,
-        batch_s: float = 0.1,
+        batch_s: float = 0.25,
         logged: Sequence[str] | None = None,
     ) -> None:
         self.columns = list(columns)
         self._time_index = self.columns.index("wall_time_s")
-        names = logged if logged is not None else [c for c in self.columns if c not in ("t", "wall_time_s")]
+        shown = {path for _, paths in PANELS for path in paths} | {f"/{role}/hold_weight"}
+        names = logged if logged is not None else [c for c in self.columns if entity_path(role, c) in shown]
         self._logged = [(self.columns.index(c), entity_path(role, c)) for c in names]
         self._rows: list[Sequence[float]] = []
         self._batch_s = batch_s

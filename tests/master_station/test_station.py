@@ -35,12 +35,12 @@ def test_master_reports_the_loss_of_the_slave_and_logs_to_rerun(launcher, tmp_pa
     assert summary["slave_lost_events"] >= 1
     assert "slave lost" in launcher.log("master")
     assert summary["drive"]["faults"] == 0
-    # the master's Rerun file: one recording, every logged column, as many samples as the trace
+    # the master's Rerun file: one recording, the blueprint's columns, as many samples as the trace
     trace = read_trace(tmp_path / "m" / "master_trace.arrows")
     reader = rrc.RrdReader(str(tmp_path / "m" / "master.rrd"))
     assert [r.recording_id for r in reader.recordings()] == [f"test/{port}"]
     rows: dict[str, int] = {}
     for chunk in reader.stream():
         rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
-    for column in ("x_m", "f_h", "u_m", "s_m", "period_error_us"):
+    for column in ("x_m", "f_h", "u_m", "period_error_us"):
         assert rows[f"/master/{column}"] == trace["t"].size
