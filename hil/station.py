@@ -106,7 +106,7 @@ def build_parser(role: str) -> OneLineArgumentParser:
         "--can-interface", default="inproc",
         help="python-can interface: inproc (default, emulated drive in this process), virtual, socketcan, ...",
     )  # fmt: skip
-    p.add_argument("--can-channel", help="python-can channel (default: a private in-process channel for the emulated drive)")
+    p.add_argument("--can-channel", help="python-can channel (default: a private one for the emulated drive)")
     p.add_argument("--node-id", type=positive_int, default=1, help="CANopen node id of the drive (1)")
     p.add_argument(
         "--external-drive", action="store_true",
