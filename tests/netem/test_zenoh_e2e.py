@@ -46,7 +46,10 @@ def _through_proxy(proto: str, delay_ms: float, count: int, period_s: float) -> 
         t_open = time.monotonic()
         pub = open_session(connect=[f"{proto}/127.0.0.1:{p_proxy}"], expected_delay_ms=delay_ms)
         assert time.monotonic() - t_open < 4 * delay_ms / 1e3 + 10
-        publisher = pub.declare_publisher(KEY, express=True, priority=zenoh.Priority.REAL_TIME)
+        # BLOCK, not Zenoh's default DROP: this checks the proxy's order, not Zenoh's shedding under load
+        publisher = pub.declare_publisher(
+            KEY, express=True, priority=zenoh.Priority.REAL_TIME, congestion_control=zenoh.CongestionControl.BLOCK
+        )
         deadline = time.monotonic() + 4 * delay_ms / 1e3 + 20
         while not getattr(publisher.matching_status, "matching", publisher.matching_status):
             assert time.monotonic() < deadline, "no match through the proxy"
