@@ -77,8 +77,17 @@ class Header:
     send_time_ns: int
 
 
+class _Packable:
+    """`pack()` for the message classes: encode with the header fields the object holds."""
+
+    __slots__ = ()
+
+    def pack(self) -> bytes:
+        return encode(self, boot_id=self.boot_id, seq=self.seq, send_time_ns=self.send_time_ns)  # type: ignore[attr-defined, arg-type]
+
+
 @dataclass(frozen=True, slots=True)
-class MasterState:
+class MasterState(_Packable):
     """Master station state of one cycle (SI units)."""
 
     MSG_TYPE: ClassVar[int] = MSG_MASTER_STATE
@@ -99,13 +108,9 @@ class MasterState:
     def _body(self) -> tuple:
         return (self.t_s, self.x_m, self.dx_m, self.f_h, self.u_m, self.s_m)
 
-    def pack(self) -> bytes:
-        """Encode with the header fields held by this object."""
-        return encode(self, boot_id=self.boot_id, seq=self.seq, send_time_ns=self.send_time_ns)
-
 
 @dataclass(frozen=True, slots=True)
-class SlaveState:
+class SlaveState(_Packable):
     """Slave station state of one cycle, with an echo of the newest master state it received.
 
     The echo lets the master measure the delay: see `echo_delays_ns`. echo_seq = 0 means no master
@@ -136,13 +141,9 @@ class SlaveState:
             self.echo_seq, self.echo_send_time_ns, self.echo_recv_time_ns,
         )  # fmt: skip
 
-    def pack(self) -> bytes:
-        """Encode with the header fields held by this object."""
-        return encode(self, boot_id=self.boot_id, seq=self.seq, send_time_ns=self.send_time_ns)
-
 
 @dataclass(frozen=True, slots=True)
-class Status:
+class Status(_Packable):
     """Station status: FLAG_* bits and counters (u32, saturating at 2**32 - 1 when encoded)."""
 
     MSG_TYPE: ClassVar[int] = MSG_STATUS
@@ -167,10 +168,6 @@ class Status:
             min(self.rx_dropped, _U32_MAX),
             min(self.overruns, _U32_MAX),
         )
-
-    def pack(self) -> bytes:
-        """Encode with the header fields held by this object."""
-        return encode(self, boot_id=self.boot_id, seq=self.seq, send_time_ns=self.send_time_ns)
 
 
 Message = MasterState | SlaveState | Status

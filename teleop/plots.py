@@ -30,24 +30,24 @@ def run_figures(trace: dict[str, np.ndarray], out_dir: Path, title: str) -> list
     fig.suptitle(f"Position and force tracking - {title}")
     paths.append(_save(fig, out_dir / "positions_forces.png"))
 
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    ax1.plot(t, trace["e_p"])
-    ax1.set_ylabel("$e_p = x_m(t-T) - x_s$ (m)")
-    ax2.plot(t, trace["e_f"])
-    ax2.set_ylabel("$e_f = f_h(t-T) - f_e$ (N)")
-    ax2.set_xlabel("time (s)")
-    fig.suptitle(f"Position and force errors - {title}")
-    paths.append(_save(fig, out_dir / "errors.png"))
-
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
-    ax1.plot(t, trace["u_m"])
-    ax1.set_ylabel("$u_m$ (N)")
-    ax2.plot(t, trace["u_s"])
-    ax2.set_ylabel("$u_s$ (N)")
-    ax2.set_xlabel("time (s)")
-    fig.suptitle(f"Control signals - {title}")
-    paths.append(_save(fig, out_dir / "control.png"))
+    paths.append(_two_panels(t, trace, ("e_p", "$e_p = x_m(t-T) - x_s$ (m)"), ("e_f", "$e_f = f_h(t-T) - f_e$ (N)"),
+                             f"Position and force errors - {title}", out_dir / "errors.png"))  # fmt: skip
+    paths.append(_two_panels(t, trace, ("u_m", "$u_m$ (N)"), ("u_s", "$u_s$ (N)"),
+                             f"Control signals - {title}", out_dir / "control.png"))  # fmt: skip
     return paths
+
+
+def _two_panels(
+    t: np.ndarray, trace: dict[str, np.ndarray], top: tuple[str, str], bottom: tuple[str, str], title: str, path: Path
+) -> Path:
+    """One column over another against time: (column, y label) each."""
+    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    for ax, (column, label) in zip(axes, (top, bottom), strict=True):
+        ax.plot(t, trace[column])
+        ax.set_ylabel(label)
+    axes[1].set_xlabel("time (s)")
+    fig.suptitle(title)
+    return _save(fig, path)
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
