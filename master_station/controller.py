@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from hil.bilateral import SLAVE_AT_REST, SlaveSample
 from hil.plant import Impedance
 from hil.sliding import Bounds, ReachingLaw
 
@@ -40,13 +41,14 @@ class MasterControllerParams:
 
 @dataclass(frozen=True)
 class MasterCommand:
-    """u_m (N) = u0 + u1; s the sliding variable (m/s); k_c the gain K_cm (m/s^2)."""
+    """u_m (N) = u0 + u1; s the sliding variable (m/s); k_c the gain K_cm (m/s^2); no wave (0)."""
 
     u_n: float
     u0_n: float
     u1_n: float
     s: float
     k_c: float
+    wave: float = 0.0
 
 
 class MasterController:
@@ -102,8 +104,11 @@ class MasterController:
             m * t.stiffness_npm / t.mass_kg
         ) * x
 
-    def step(self, x: float, v: float, f_h: float, dt_s: float | None = None) -> MasterCommand:
-        """One control period: sampled x (m), v (m/s), f_h (N); dt_s (s) elapsed since the last step."""
+    def step(
+        self, x: float, v: float, f_h: float, dt_s: float | None = None, *, slave: SlaveSample = SLAVE_AT_REST
+    ) -> MasterCommand:
+        """One control period: sampled x (m), v (m/s), f_h (N); dt_s (s) elapsed since the last step.
+        The delayed slave sample is not used: the law needs only local signals."""
         s = self.sliding_variable(x, v, f_h, dt_s)
         k = self.gain(x, v, f_h)
         u0 = self.equivalent(x, v, f_h)

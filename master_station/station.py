@@ -1,9 +1,9 @@
 """The master station: the sliding mode impedance controller on the haptic device's drive.
 
-The master's law uses only local signals; the slave's state arrives over Zenoh for the record and
-for the delay measurement. The master reports the loss of the slave (no slave state for
-`slave_timeout_s`, or its liveliness token gone), counts it, and keeps rendering the target
-impedance, which needs no slave data.
+The newest slave state received over Zenoh (at rest before the first) goes to the controller (the
+paper's law, which uses only local signals, ignores it), to the record and to the delay measurement.
+The master reports the loss of the slave (no slave state for `slave_timeout_s`, or its liveliness
+token gone), counts it, and keeps running its controller on the newest slave state.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from hil import wire
+from hil.bilateral import SLAVE_AT_REST, SlaveSample
 from hil.can402.client import Feedback
 from hil.link import PeerLink
 from hil.servo import ServoAxis
@@ -48,16 +49,18 @@ class MasterRole:
     def cycle(self, t_s: float, fb: Feedback, link: PeerLink, now_mono_ns: int) -> tuple[float, Sequence[float]]:
         dt = None if self._t_prev is None else t_s - self._t_prev  # longer than a period after an overrun
         self._t_prev = t_s
-        cmd = self.controller.step(fb.position_m, fb.velocity_mps, fb.force_n, dt)
-        link.publish(wire.MasterState(t_s, fb.position_m, fb.velocity_mps, fb.force_n, cmd.u_n, cmd.s))
         rx = link.take()
+        slave = SLAVE_AT_REST
         x_s = f_e = delay_ms = float("nan")
         fresh = False
         if rx is not None:
             msg = rx.msg
+            slave = SlaveSample(msg.x_s, msg.dx_s, msg.f_e)
             x_s, f_e = msg.x_s, msg.f_e
             delay_ms = (rx.recv_time_ns - msg.send_time_ns) * 1e-6
             fresh = now_mono_ns - rx.recv_mono_ns < self.slave_timeout_ns and link.peer_alive
+        cmd = self.controller.step(fb.position_m, fb.velocity_mps, fb.force_n, dt, slave=slave)
+        link.publish(wire.MasterState(t_s, fb.position_m, fb.velocity_mps, fb.force_n, cmd.u_n, cmd.s))
         if self._slave_fresh and not fresh:
             self.slave_lost_events += 1
             sys.stderr.write(f"master-station: slave lost at t = {t_s:.3f} s\n")

@@ -44,7 +44,7 @@ class SlaveControllerParams:
 
 @dataclass(frozen=True)
 class SlaveCommand:
-    """u_s (N) = u0 + u1; s the sliding variable (m); e, de the tracking error (m, m/s); k_c = K_cs."""
+    """u_s (N) = u0 + u1; s the sliding variable (m); e, de the tracking error (m, m/s); k_c = K_cs; no wave."""
 
     u_n: float
     u0_n: float
@@ -53,6 +53,7 @@ class SlaveCommand:
     e: float
     de: float
     k_c: float
+    wave: float = 0.0
 
 
 class SlaveController:
@@ -83,7 +84,11 @@ class SlaveController:
             p.eta2 + (r + 1.0) * abs(a_m) + p.damping_bounds.half_width / p.mass_bounds.min * abs(v_s)
         ) + self._c * (r + 1.0) * abs(de) ** (2.0 - p.gamma)
 
-    def step(self, x_s: float, v_s: float, f_e: float, x_m: float, v_m: float, f_h: float) -> SlaveCommand:
+    def step(
+        self, x_s: float, v_s: float, f_e: float, x_m: float, v_m: float, f_h: float, *, wave: float = 0.0
+    ) -> SlaveCommand:
+        """One control period: local x_s (m), v_s (m/s), f_e (N), the delayed master's x_m, v_m, f_h (the
+        master's wave is not used)."""
         p = self.params
         e = x_m - x_s
         de = v_m - v_s

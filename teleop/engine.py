@@ -3,9 +3,13 @@
 Default timing is what the real-time stations do (DESIGN.md section 3): at each control period both
 drives sample their sensors (quantised as by `hil.scaling`), latch the torque computed in the
 previous period (one period of actuation delay, as CiA 402 CST latches at SYNC), the controllers
-run, and the worlds advance with the latched torque held. The master's state reaches the slave
-exactly round(T / dt) periods later. `paper` timing is the paper's idealisation: a fine step,
-exact sensors and the torque applied at once.
+run, and the worlds advance with the latched torque held. `paper` timing is the paper's idealisation:
+a fine step, exact sensors and the torque applied at once.
+
+Two delay lines (`hil.bilateral`): the master's sample (x_m, dx_m, f_h, wave) reaches the slave
+exactly d = round(T / dt) periods later, and the slave's sample (x_s, dx_s, f_e, wave) reaches the
+master d periods later too (at least one: within a period the master runs before the slave). Before
+that, each side sees the other at rest.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from typing import Any
 import can
 import numpy as np
 
+from hil.bilateral import MASTER_AT_REST, SLAVE_AT_REST, MasterSample, SlaveSample
 from hil.can402.client import DriveClient
 from hil.can402.host import EmulatedDrive
 from hil.metrics import effort_metrics, instability, tracking_metrics
@@ -31,7 +36,7 @@ from teleop.scenario import Scenario
 
 TRACE_COLUMNS = (
     "t", "x_m", "dx_m", "f_h", "x_s", "dx_s", "f_e", "u_m", "u_s", "s_m", "s_s", "e_p", "e_f",
-    "x_m_delayed", "f_h_delayed",
+    "x_m_delayed", "f_h_delayed", "x_s_delayed", "f_e_delayed",
 )  # fmt: skip
 
 
@@ -62,10 +67,10 @@ def simulate(sc: Scenario, through_can: bool = False) -> SimulationResult:
     master_world, slave_world = _worlds(sc)
     master = MasterController(sc.master, dt)
     slave = SlaveController(sc.slave)
+    back_steps = max(delay_steps, 1)
     rows: list[tuple[float, ...]] = []
-    # master states in flight: (x_m, dx_m, f_h) indexed by the period they were sent in
-    sent: list[tuple[float, float, float]] = []
-    at_rest = (0.0, 0.0, 0.0)
+    sent: list[MasterSample] = []  # master -> slave, indexed by the period they were sent in
+    returned: list[SlaveSample] = []  # slave -> master, likewise
     reason: str | None = None
     closers: list = []
     if sc.paper:
@@ -77,11 +82,16 @@ def simulate(sc: Scenario, through_can: bool = False) -> SimulationResult:
     try:
         for k in range(steps):
             t = k * dt
-            xm, vm, fh, um, sm = step_master(master)
-            sent.append((xm, vm, fh))
-            xmd, vmd, fhd = sent[k - delay_steps] if k >= delay_steps else at_rest
-            xs, vs, fe, us, ss = step_slave(slave, xmd, vmd, fhd)
-            rows.append((t, xm, vm, fh, xs, vs, fe, um, us, sm, ss, xmd - xs, fhd - fe, xmd, fhd))
+            sd = returned[k - back_steps] if k >= back_steps else SLAVE_AT_REST
+            xm, vm, fh, cm = step_master(master, sd)
+            sent.append(MasterSample(xm, vm, fh, cm.wave))
+            md = sent[k - delay_steps] if k >= delay_steps else MASTER_AT_REST
+            xs, vs, fe, cs = step_slave(slave, md)
+            returned.append(SlaveSample(xs, vs, fe, cs.wave))
+            rows.append((
+                t, xm, vm, fh, xs, vs, fe, cm.u_n, cs.u_n, cm.s, cs.s, md.x_m - xs, md.f_h - fe,
+                md.x_m, md.f_h, sd.x_s, sd.f_e,
+            ))  # fmt: skip
             if not (abs(xm) < 1e3 and abs(xs) < 1e3):
                 reason = "position diverged beyond 1000 m"
                 break
@@ -120,17 +130,17 @@ def _sampled_sides(sc: Scenario, master_world: DeviceHandWorld, slave_world: Rob
     sense_m, command_m = side(axis_m, sc.master_drive, 0)
     sense_s, command_s = side(axis_s, sc.slave_drive, 1)
 
-    def step_master(ctrl: MasterController):
+    def step_master(ctrl: MasterController, sd: SlaveSample):
         x, v, f = sense_m()
-        c = ctrl.step(x, v, f)
+        c = ctrl.step(x, v, f, slave=sd)
         command_m(c.u_n)
-        return x, v, f, c.u_n, c.s
+        return x, v, f, c
 
-    def step_slave(ctrl: SlaveController, xmd: float, vmd: float, fhd: float):
+    def step_slave(ctrl: SlaveController, md: MasterSample):
         x, v, f = sense_s()
-        c = ctrl.step(x, v, f, xmd, vmd, fhd)
+        c = ctrl.step(x, v, f, md.x_m, md.dx_m, md.f_h, wave=md.wave)
         command_s(c.u_n)
-        return x, v, f, c.u_n, c.s
+        return x, v, f, c
 
     return step_master, step_slave
 
@@ -153,17 +163,17 @@ def _can_sides(sc: Scenario, master_world: DeviceHandWorld, slave_world: RobotEn
         sides.append(client)
     master_client, slave_client = sides
 
-    def step_master(ctrl: MasterController):
+    def step_master(ctrl: MasterController, sd: SlaveSample):
         fb = master_client.sync()
-        c = ctrl.step(fb.position_m, fb.velocity_mps, fb.force_n)
+        c = ctrl.step(fb.position_m, fb.velocity_mps, fb.force_n, slave=sd)
         master_client.send_torque(c.u_n)
-        return fb.position_m, fb.velocity_mps, fb.force_n, c.u_n, c.s
+        return fb.position_m, fb.velocity_mps, fb.force_n, c
 
-    def step_slave(ctrl: SlaveController, xmd: float, vmd: float, fhd: float):
+    def step_slave(ctrl: SlaveController, md: MasterSample):
         fb = slave_client.sync()
-        c = ctrl.step(fb.position_m, fb.velocity_mps, fb.force_n, xmd, vmd, fhd)
+        c = ctrl.step(fb.position_m, fb.velocity_mps, fb.force_n, md.x_m, md.dx_m, md.f_h, wave=md.wave)
         slave_client.send_torque(c.u_n)
-        return fb.position_m, fb.velocity_mps, fb.force_n, c.u_n, c.s
+        return fb.position_m, fb.velocity_mps, fb.force_n, c
 
     return step_master, step_slave
 
@@ -171,17 +181,17 @@ def _can_sides(sc: Scenario, master_world: DeviceHandWorld, slave_world: RobotEn
 def _paper_sides(master_world: DeviceHandWorld, slave_world: RobotEnvironmentWorld, dt: float):
     """Per-step functions for the paper's timing: exact sensors, torque applied at once."""
 
-    def step_master(ctrl: MasterController):
+    def step_master(ctrl: MasterController, sd: SlaveSample):
         s = master_world.sense()
-        c = ctrl.step(s.position_m, s.velocity_mps, s.force_n)
+        c = ctrl.step(s.position_m, s.velocity_mps, s.force_n, slave=sd)
         master_world.advance(c.u_n, dt)
-        return s.position_m, s.velocity_mps, s.force_n, c.u_n, c.s
+        return s.position_m, s.velocity_mps, s.force_n, c
 
-    def step_slave(ctrl: SlaveController, xmd: float, vmd: float, fhd: float):
+    def step_slave(ctrl: SlaveController, md: MasterSample):
         s = slave_world.sense()
-        c = ctrl.step(s.position_m, s.velocity_mps, s.force_n, xmd, vmd, fhd)
+        c = ctrl.step(s.position_m, s.velocity_mps, s.force_n, md.x_m, md.dx_m, md.f_h, wave=md.wave)
         slave_world.advance(c.u_n, dt)
-        return s.position_m, s.velocity_mps, s.force_n, c.u_n, c.s
+        return s.position_m, s.velocity_mps, s.force_n, c
 
     return step_master, step_slave
 

@@ -42,6 +42,21 @@ def test_slave_sees_the_master_exactly_T_late(nominal):
     np.testing.assert_allclose(tr["e_p"], tr["x_m_delayed"] - tr["x_s"])
 
 
+def test_master_sees_the_slave_exactly_T_late(nominal):
+    tr = nominal[200.0].trace
+    d = 200
+    np.testing.assert_array_equal(tr["x_s_delayed"][d:], tr["x_s"][:-d])
+    np.testing.assert_array_equal(tr["f_e_delayed"][d:], tr["f_e"][:-d])
+    assert np.all(tr["x_s_delayed"][:d] == 0.0) and np.any(tr["x_s_delayed"] != 0.0)
+
+
+def test_without_delay_the_master_sees_the_previous_periods_slave():
+    """Within a period the master runs before the slave: the slave -> master line is at least one period."""
+    tr = simulate(Scenario(delay_ms=0.0, duration_s=1.0)).trace
+    np.testing.assert_array_equal(tr["x_m_delayed"], tr["x_m"])
+    np.testing.assert_array_equal(tr["x_s_delayed"][1:], tr["x_s"][:-1])
+
+
 def test_deterministic(nominal):
     again = simulate(Scenario(delay_ms=200.0))
     for k in ("x_s", "u_m", "f_e"):
