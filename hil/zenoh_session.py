@@ -15,6 +15,8 @@ from pathlib import Path
 import zenoh
 
 from hil.cli_errors import UsageError
+from hil.link_security import LinkSecurity
+from hil.wire import DEFAULT_PREFIX
 
 _PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
 
@@ -43,9 +45,13 @@ def make_config(
     config_file: str | Path | None = None,
     expected_delay_ms: float = 0.0,
     mode: str = "peer",
+    security: LinkSecurity | None = None,
+    role: str = "master",
+    prefix: str = DEFAULT_PREFIX,
 ) -> zenoh.Config:
     """A Zenoh config: the user's file (if any) or defaults, with multicast scouting off, explicit
-    endpoints, and open/accept timeouts long enough for the expected one-way delay."""
+    endpoints, and open/accept timeouts long enough for the expected one-way delay; `security` (TLS,
+    user/password, access control for a station of `role` on `prefix`) is written over the file's."""
     if config_file is not None:
         try:
             config = zenoh.Config.from_file(str(config_file))
@@ -65,6 +71,8 @@ def make_config(
     timeout = timeouts_for_delay_ms(expected_delay_ms)
     config.insert_json5("transport/unicast/open_timeout", str(timeout))
     config.insert_json5("transport/unicast/accept_timeout", str(timeout))
+    if security is not None:
+        security.apply(config, role, prefix)
     return config
 
 
@@ -73,9 +81,15 @@ def open_session(
     connect: Sequence[str] = (),
     config_file: str | Path | None = None,
     expected_delay_ms: float = 0.0,
+    security: LinkSecurity | None = None,
+    role: str = "master",
+    prefix: str = DEFAULT_PREFIX,
 ) -> zenoh.Session:
-    """Open a peer session (close it explicitly: a process can hang at exit otherwise)."""
-    config = make_config(listen, connect, config_file, expected_delay_ms)
+    """Open a peer session (close it explicitly: a process can hang at exit otherwise).
+
+    It opens even when the other side refuses our certificate or password: look at
+    `session.info.peers_zid()` (or the peer's liveliness token) to know whether a link exists."""
+    config = make_config(listen, connect, config_file, expected_delay_ms, security=security, role=role, prefix=prefix)
     try:
         return zenoh.open(config)
     except Exception as exc:
