@@ -20,15 +20,14 @@ later calls `deliver(payload)`. The link does not own the hook: close it after t
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import threading
 import time
-from array import array
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
 import zenoh
 
 from hil import wire
@@ -66,24 +65,46 @@ class Received:
 
 class DelayStats:
     """One-way delays (s) of received messages (receive time minus the sender's send time), for
-    p50/p99/max in ms."""
+    count and min/p50/p99/max in ms over the whole run.
 
-    def __init__(self) -> None:
-        self._values = array("d")
+    Memory stays bounded on long runs: delays are counted in bins of `bin_s` (10 us; percentiles are
+    the bin's centre, so within 5 us), min and max are exact.
+    """
+
+    def __init__(self, bin_s: float = 1e-5) -> None:
+        self.bin_s = bin_s
+        self._bins: dict[int, int] = {}
+        self._count = 0
+        self._min = math.inf
+        self._max = -math.inf
 
     def add(self, delay_s: float) -> None:
-        self._values.append(delay_s)
+        b = math.floor(delay_s / self.bin_s)
+        self._bins[b] = self._bins.get(b, 0) + 1
+        self._count += 1
+        if delay_s < self._min:
+            self._min = delay_s
+        if delay_s > self._max:
+            self._max = delay_s
+
+    def _percentile_s(self, q: float) -> float:
+        rank = max(1, math.ceil(q * self._count))
+        seen = 0
+        for b in sorted(self._bins):
+            seen += self._bins[b]
+            if seen >= rank:
+                return min(self._max, max(self._min, (b + 0.5) * self.bin_s))
+        return self._max
 
     def summary_ms(self) -> dict[str, float | int]:
-        if not self._values:
+        if not self._count:
             return {"count": 0}
-        v = np.frombuffer(self._values, dtype=np.float64) * 1e3
         return {
-            "count": int(v.size),
-            "p50": float(np.percentile(v, 50)),
-            "p99": float(np.percentile(v, 99)),
-            "max": float(v.max()),
-            "min": float(v.min()),
+            "count": self._count,
+            "p50": self._percentile_s(0.50) * 1e3,
+            "p99": self._percentile_s(0.99) * 1e3,
+            "max": self._max * 1e3,
+            "min": self._min * 1e3,
         }
 
 

@@ -8,7 +8,9 @@ to zero, disables the drive, closes the link and the session and flushes the tra
 `<role>_trace.arrows` (incrementally) and `<role>_summary.json` into --out.
 
 Start-up and exit codes: 0 after a normal run; 2 for bad options; 3 when the peer was not seen
-within --peer-timeout; 4 when the drive could not be enabled.
+within --peer-timeout; 4 when the drive could not be enabled; 5 when the drive was lost while
+running (no heartbeat for DRIVE_LOST_HEARTBEATS of its periods: the station sends zero torque and
+disable voltage, stops its loop and exits, so its peer sees it gone).
 """
 
 from __future__ import annotations
@@ -43,6 +45,9 @@ from hil.zenoh_session import check_endpoint, open_session
 SPIN_US = 50.0  # measured: 100 us busy-waits of three processes on 2 cores delay each other's wake-ups
 EXIT_NO_PEER = 3
 EXIT_DRIVE = 4
+EXIT_DRIVE_LOST = 5
+DRIVE_HEARTBEAT_S = 0.1  # the drive's producer heartbeat period (0x1017) the station sets
+DRIVE_LOST_HEARTBEATS = 3  # heartbeat periods without one before the drive counts as lost
 
 
 class ReceiveHook(Protocol):
@@ -252,7 +257,10 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
             stop.wait(0.01)
         if stop.is_set():
             return 0
-        client = DriveClient(bus, opts.node_id, role.scaling, cycle_period_s=1.0 / role.rate_hz)
+        client = DriveClient(
+            bus, opts.node_id, role.scaling, cycle_period_s=1.0 / role.rate_hz, drive_heartbeat_s=DRIVE_HEARTBEAT_S,
+            drive_lost_after_s=DRIVE_LOST_HEARTBEATS * DRIVE_HEARTBEAT_S, heartbeat_clock=time.monotonic,
+        )  # fmt: skip
         try:
             client.setup()
         except Exception as exc:  # any failure to enable is reported in one line, not a traceback
@@ -261,6 +269,8 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
             return code
         _log(role.role, f"{link.peer} seen, drive enabled, running at {role.rate_hz:g} Hz")
         summary.update(_run_loop(opts, role, client, link, loop_holder, stop))
+        if client.drive_lost:
+            code = EXIT_DRIVE_LOST
     finally:
         if client is not None:
             try:
@@ -272,6 +282,7 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
                 "stale_frames": client.stale_frames,
                 "faults": client.fault_count,
                 "emcy": [f"0x{e.code:04X}" for e in client.emcys],
+                "lost": client.drive_lost,
             }
         summary["link"] = {**link.counters(), "peer_lost": link.peer_lost, "peer_appeared": link.peer_appeared}
         # one-way delay of every accepted peer state: receive time minus the sender's send time
@@ -315,9 +326,18 @@ def _run_loop(
     period = 1.0 / role.rate_hz
 
     faults_seen = [client.fault_count]
+    drive_lost_at: list[tuple[float, float]] = []  # (station time s, unix time s) of the detection
 
     def cycle(k: int, deadline_ns: int) -> None:
         fb = client.sync()
+        if client.drive_lost:
+            silent_ms = (time.monotonic() - (client.last_drive_heartbeat_s or 0.0)) * 1e3
+            drive_lost_at.append((k * period, time.time()))
+            _log(role.role, f"drive lost at t = {k * period:.3f} s: no heartbeat from node {opts.node_id} for "
+                            f"{silent_ms:.0f} ms; torque zero, stopping (exit code {EXIT_DRIVE_LOST})")
+            client.send_torque(0.0)
+            loop.stop()
+            return
         if client.fault_count != faults_seen[0]:
             faults_seen[0] = client.fault_count
             emcy = f" (EMCY 0x{client.emcys[-1].code:04X})" if client.emcys else ""
@@ -340,5 +360,6 @@ def _run_loop(
         "loop": stats,
         "trace_rows": writer.rows_written,
         "trace_dropped": trace.dropped,
+        **({"drive_lost_t_s": drive_lost_at[0][0], "drive_lost_unix_s": drive_lost_at[0][1]} if drive_lost_at else {}),
         **role.summary(),
     }

@@ -92,12 +92,17 @@ class DriveClient:
 
     cycle_period_s: the SYNC period (s), written to 0x1006; heartbeat_period_s: how often (s) this
     client (node client_node_id) produces its heartbeat, counted in sync() calls so that logical-time
-    runs stay deterministic; heartbeat_timeout_s: the drive's consumer time for it (0x1016);
+    runs stay deterministic, or, with heartbeat_clock (e.g. time.monotonic, for real-time stations,
+    whose overruns skip cycles and would stretch a counted period), on that clock;
+    heartbeat_timeout_s: the drive's consumer time for it (0x1016);
     drive_heartbeat_s: the drive's producer time (0x1017); rpdo_deadline_s: RPDO1 deadline (0x1400
     sub5); abort_option: 0x6007; feedback_timeout_s: how long sync() waits for the TPDOs;
     force_field: the object carrying the force sensor (in counts of scaling.force_resolution_n);
     on_emcy: called for each EMCY, in the thread that called the client. Setting
     produce_heartbeat False silences this client's heartbeat (to rehearse a lost station).
+    drive_lost_after_s: heartbeat consumer on the drive (None: off): once a heartbeat of the drive
+    has been received, sync() sets `drive_lost` (latched) when none came for this long (s, wall
+    clock); the caller then stops commanding it (see shutdown()).
     """
 
     def __init__(
@@ -118,6 +123,8 @@ class DriveClient:
         state_timeout_s: float = 0.5,
         force_field: Field = EMULATED_FORCE_SENSOR,
         on_emcy: Callable[[Emcy], None] | None = None,
+        drive_lost_after_s: float | None = None,
+        heartbeat_clock: Callable[[], float] | None = None,
     ) -> None:
         if not 1 <= node_id <= 127 or not 1 <= client_node_id <= 127 or node_id == client_node_id:
             raise ValueError(f"node ids must be distinct and in 1..127, got {node_id}, {client_node_id}")
@@ -136,7 +143,13 @@ class DriveClient:
         self.sdo_timeout_s = sdo_timeout_s
         self.state_timeout_s = state_timeout_s
         self.on_emcy = on_emcy
+        self.drive_lost_after_s = drive_lost_after_s
+        self.drive_lost = False
+        self.last_drive_heartbeat_s: float | None = None  # time.monotonic() of the newest heartbeat
         self._heartbeat_every = max(1, round(heartbeat_period_s / cycle_period_s))
+        self._heartbeat_period_s = heartbeat_period_s
+        self._heartbeat_clock = heartbeat_clock
+        self._next_heartbeat_s = -float("inf")
         self.produce_heartbeat = True
         self.rpdo1 = PdoLayout(RPDO1)
         self.tpdo1 = PdoLayout(TPDO1)
@@ -201,6 +214,7 @@ class DriveClient:
                 if self.on_emcy is not None:
                     self.on_emcy(emcy)
         elif cob == HEARTBEAT_BASE + self.node_id and len(data) == 1:
+            self.last_drive_heartbeat_s = time.monotonic()
             try:
                 self.drive_nmt_state = NmtState(data[0] & 0x7F)
             except ValueError:
@@ -297,6 +311,7 @@ class DriveClient:
         self._optional(0x1016, 1, self.client_node_id << 16 | round(self.heartbeat_timeout_s * 1000), "I")
         self.nmt(NmtCommand.START)
         self.enable()
+        self.last_drive_heartbeat_s = time.monotonic()  # its producer runs since 0x1017 was written
 
     @property
     def state(self) -> State402 | None:
@@ -336,7 +351,7 @@ class DriveClient:
                 self._dispatch(msg)
         got = self._got
         got.clear()
-        if self.produce_heartbeat and self.cycle % self._heartbeat_every == 0:
+        if self.produce_heartbeat and self._heartbeat_due():
             self._send(self._heartbeat_msg)
         if self._rpdo_due:
             self._send_rpdo()
@@ -354,6 +369,11 @@ class DriveClient:
         self._late = not complete
         if not complete:
             self.missed_feedback += 1
+        if (
+            self.drive_lost_after_s is not None and self.last_drive_heartbeat_s is not None
+            and time.monotonic() - self.last_drive_heartbeat_s > self.drive_lost_after_s
+        ):
+            self.drive_lost = True
         sc = self.scaling
         statusword, position, torque = self._raw1
         velocity, force = self._raw2
@@ -370,6 +390,15 @@ class DriveClient:
         self.cycle += 1
         return fb
 
+    def _heartbeat_due(self) -> bool:
+        if self._heartbeat_clock is None:
+            return self.cycle % self._heartbeat_every == 0
+        now = self._heartbeat_clock()
+        if now < self._next_heartbeat_s:
+            return False
+        self._next_heartbeat_s = now + self._heartbeat_period_s
+        return True
+
     def send_torque(self, force_n: float) -> int:
         """Set the actuator force (N) for the next SYNC (RPDO1 goes out right before it in sync());
         returns the target torque in per mille, as sent."""
@@ -385,13 +414,16 @@ class DriveClient:
     def shutdown(self) -> None:
         """Torque zero, then switch on disabled; stop the drive's monitoring of this client. Idempotent.
 
-        A drive found in fault is left there (torque is off; the fault stays visible for diagnosis)."""
+        A drive found in fault is left there (torque is off; the fault stays visible for diagnosis).
+        A lost drive (drive_lost) gets the zero-torque, disable-voltage RPDO only: nobody answers SDOs."""
         if self._closed:
             return
         self._closed = True
         self._controlword = CW_DISABLE_VOLTAGE
         self._torque_permille = 0
         self._send_rpdo()
+        if self.drive_lost:
+            return
         self.sdo.write(0x6071, 0, 0, "h")
         self.sdo.write(0x6040, 0, CW_DISABLE_VOLTAGE, "H")
         if (0x1016, 1) not in self.unsupported:

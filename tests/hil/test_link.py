@@ -8,11 +8,12 @@ import struct
 import time
 from collections.abc import Callable, Iterator
 
+import numpy as np
 import pytest
 import zenoh
 
 from hil import wire
-from hil.link import DROP_REASONS, Inbox, PeerLink
+from hil.link import DROP_REASONS, DelayStats, Inbox, PeerLink
 from hil.wire import MasterState, SlaveState
 from hil.zenoh_session import open_session
 
@@ -248,3 +249,19 @@ def test_peer_alive_while_any_of_its_tokens_is(pair: Pair) -> None:
         assert slave.peer_lost == 2 and slave.peer_appeared == 2
     finally:
         other.close()
+
+
+def test_delay_stats_percentiles_within_half_a_bin_and_memory_bounded() -> None:
+    """A soak delivers millions of states: the statistics keep bins, not every value."""
+    rng = np.random.default_rng(1)
+    values = np.concatenate([0.2 + 0.02 * rng.standard_normal(200_000), [-0.001, 1.5]])
+    stats = DelayStats()
+    for v in values:
+        stats.add(float(v))
+    s = stats.summary_ms()
+    assert s["count"] == values.size
+    assert s["min"] == pytest.approx(-1.0) and s["max"] == pytest.approx(1500.0)
+    for q, key in ((50, "p50"), (99, "p99")):
+        assert abs(s[key] - np.percentile(values, q, method="inverted_cdf") * 1e3) <= 0.0051
+    assert len(stats._bins) < 30_000  # 10 us bins over the spread, whatever the count
+    assert DelayStats().summary_ms() == {"count": 0}

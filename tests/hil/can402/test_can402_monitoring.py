@@ -5,6 +5,8 @@ The drive is deterministic, so its timeouts are counted in SYNC periods (1 ms), 
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 from hil.can402.protocol import EmcyCode, State402
@@ -95,3 +97,18 @@ def test_no_monitoring_before_first_heartbeat_or_after_shutdown(rig) -> None:
     rig.sdo.read(0x1000, 0, "I")
     assert [m for m in rig.drain() if m.arbitration_id == 0x80 + rig.node_id] == []
     assert c.state == State402.SWITCH_ON_DISABLED
+
+
+def test_client_reports_a_drive_whose_heartbeat_stops(rig) -> None:
+    """The station side's heartbeat consumer: a drive that stops producing heartbeats is lost."""
+    c = _client(rig, drive_heartbeat_s=0.01, drive_lost_after_s=0.2)
+    _run(c, 100)
+    assert not c.drive_lost and c.last_drive_heartbeat_s is not None
+    rig.sdo.write(0x1017, 0, 0, "H")  # producer heartbeat off: the drive goes silent
+    deadline = time.monotonic() + 5.0
+    while not c.drive_lost and time.monotonic() < deadline:
+        _run(c, 1)
+        time.sleep(0.005)
+    assert c.drive_lost
+    assert time.monotonic() - c.last_drive_heartbeat_s > 0.2
+    c.shutdown()  # no SDO to a lost drive: returns at once, after the zero-torque RPDO
