@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import os
+import ssl
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -94,7 +95,7 @@ class LinkSecurity:
     def access_control(self) -> bool:
         return self.peer_cn is not None or self.peer_user is not None
 
-    def check(self, endpoints: list[str], config_file: str | None) -> None:
+    def check(self, listen: list[str], connect: list[str], config_file: str | None) -> None:
         """Raise UsageError (naming the option) for a combination that cannot give a working link."""
         if (self.tls_cert is None) != (self.tls_key is None):
             raise UsageError("--tls-cert and --tls-key go together")
@@ -108,9 +109,30 @@ class LinkSecurity:
             missing = "--user" if self.user is None else f"--password-file (or ${PASSWORD_ENV})"
             raise UsageError(f"a user name and a password go together: {missing} is missing")
         if config_file is None:
-            tls = [e for e in endpoints if e.startswith("tls/")]
-            if tls and self.tls_ca is None and self.tls_cert is None:
-                raise UsageError(f"endpoint {tls[0]} needs --tls-ca (and --tls-cert/--tls-key to listen)")
+            for e in connect:
+                if e.startswith("tls/") and self.tls_ca is None:
+                    raise UsageError(f"--connect {e} needs --tls-ca")
+            for e in listen:
+                if e.startswith("tls/") and self.tls_cert is None:
+                    raise UsageError(f"--listen {e} needs --tls-cert and --tls-key")
+
+    def check_tls_files(self) -> None:
+        """Parse the CA and check that --tls-key is the key of --tls-cert (Python's ssl), so that a bad file is a
+        one-line error here rather than a connecting link that silently never opens."""
+        ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+        if self.tls_ca is not None:
+            try:
+                ctx.load_verify_locations(cafile=self.tls_ca)
+            except ssl.SSLError as exc:
+                why = _why(exc)
+                raise UsageError(f"argument --tls-ca: {self.tls_ca} is not a usable CA certificate ({why})") from None
+        if self.tls_cert is not None and self.tls_key is not None:
+            try:
+                ctx.load_cert_chain(self.tls_cert, self.tls_key)
+            except ssl.SSLError as exc:
+                raise UsageError(
+                    f"argument --tls-key: {self.tls_key} is not the key of --tls-cert {self.tls_cert} ({_why(exc)})"
+                ) from None
 
     def apply(self, config: zenoh.Config, role: str, prefix: str) -> None:
         """Write TLS, user/password and access-control settings into `config` (a station of `role`)."""
@@ -132,6 +154,10 @@ class LinkSecurity:
                 config.insert_json5(f"transport/auth/usrpwd/{key}", json.dumps(value))
         if self.access_control:
             config.insert_json5("access_control", json.dumps(peer_only_acl(role, prefix, self.peer_cn, self.peer_user)))
+
+
+def _why(exc: ssl.SSLError) -> str:
+    return exc.reason.lower().replace("_", " ") if exc.reason else "cannot parse it"
 
 
 def peer_only_acl(role: str, prefix: str, peer_cn: str | None, peer_user: str | None) -> dict[str, Any]:

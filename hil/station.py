@@ -34,6 +34,7 @@ from hil.can402.host import EmulatedDrive
 from hil.cli_errors import OneLineArgumentParser, UsageError, non_negative_float, positive_float, positive_int
 from hil.config import ConfigError, load_toml
 from hil.link import PeerLink
+from hil.link_security import PASSWORD_ENV, LinkSecurity, check_dictionary, read_password, read_pem
 from hil.loop import CycleLoop, TraceQueue
 from hil.record import TraceWriter
 from hil.rerun_log import RerunSink, TeeSink
@@ -89,6 +90,7 @@ class StationOptions:
     listen: list[str]
     connect: list[str]
     zenoh_config: str | None
+    security: LinkSecurity
     prefix: str
     expected_delay_ms: float
     peer_timeout_s: float
@@ -120,6 +122,7 @@ def build_parser(role: str) -> OneLineArgumentParser:
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to listen on")
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to connect to")
     p.add_argument("--zenoh-config", metavar="FILE", help="Zenoh config file (json5)")
+    add_security_arguments(p)
     p.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"key expression prefix ({DEFAULT_PREFIX})")
     p.add_argument(
         "--expected-delay-ms", type=non_negative_float, default=0.0,
@@ -153,6 +156,10 @@ def parse_options(role: str, argv: Sequence[str] | None) -> tuple[StationOptions
         build_parser(role).error(f"argument --node-id: must be 1..127, got {args.node_id}")
     if args.external_drive and args.can_channel is None:
         build_parser(role).error("--external-drive needs --can-channel")
+    try:
+        security = security_from_args(args)
+    except UsageError as exc:
+        build_parser(role).error(str(exc))
     opts = StationOptions(
         rate_hz=args.rate or 0.0,
         duration_s=args.duration,
@@ -163,6 +170,7 @@ def parse_options(role: str, argv: Sequence[str] | None) -> tuple[StationOptions
         listen=args.listen,
         connect=args.connect,
         zenoh_config=args.zenoh_config,
+        security=security,
         prefix=args.prefix,
         expected_delay_ms=args.expected_delay_ms,
         peer_timeout_s=args.peer_timeout,
@@ -176,6 +184,51 @@ def parse_options(role: str, argv: Sequence[str] | None) -> tuple[StationOptions
         spin_us=args.spin_us,
     )
     return opts, args
+
+
+def add_security_arguments(p: argparse.ArgumentParser) -> None:
+    """TLS, mutual TLS, user/password and access-control options (see docs/security.md)."""
+    g = p.add_argument_group("secured link (docs/security.md; certificates for tests: scripts/make_certs.sh)")
+    g.add_argument("--tls-ca", metavar="PEM", help="CA certificate that signs the peer's certificate (tls/ endpoints)")
+    g.add_argument("--tls-cert", metavar="PEM", help="this station's certificate (needed to listen on tls/)")
+    g.add_argument("--tls-key", metavar="PEM", help="the private key of --tls-cert")
+    g.add_argument("--mtls", action="store_true", help="mutual TLS: both sides show a certificate signed by --tls-ca")
+    g.add_argument(
+        "--tls-skip-name-check", action="store_true",
+        help="accept a listener certificate that does not name the host connected to (a proxy); the CA is checked",
+    )  # fmt: skip
+    g.add_argument("--user", metavar="NAME", help="user name presented when connecting (with --password-file)")
+    g.add_argument(
+        "--password-file", metavar="FILE", help=f"file whose first line is the password of --user (or ${PASSWORD_ENV})"
+    )
+    g.add_argument("--user-dictionary", metavar="FILE", help="`user:password` lines: who may connect to our listeners")
+    g.add_argument(
+        "--peer-cn", metavar="CN",
+        help="access control: only the certificate with this common name exchanges the link's keys (needs --mtls)",
+    )  # fmt: skip
+    g.add_argument(
+        "--peer-user", metavar="NAME",
+        help="access control: only this user (from --user-dictionary) exchanges the link's keys with our listeners",
+    )  # fmt: skip
+
+
+def security_from_args(args: argparse.Namespace) -> LinkSecurity:
+    """The link's security from the options, files checked; UsageError names the option."""
+    sec = LinkSecurity(
+        tls_ca=None if args.tls_ca is None else read_pem("--tls-ca", args.tls_ca, "CERTIFICATE"),
+        tls_cert=None if args.tls_cert is None else read_pem("--tls-cert", args.tls_cert, "CERTIFICATE"),
+        tls_key=None if args.tls_key is None else read_pem("--tls-key", args.tls_key, "PRIVATE KEY"),
+        mtls=args.mtls,
+        verify_name=not args.tls_skip_name_check,
+        user=args.user,
+        password=None if args.user is None and args.password_file is None else read_password(args.password_file),
+        user_dictionary=None if args.user_dictionary is None else check_dictionary(args.user_dictionary),
+        peer_cn=args.peer_cn,
+        peer_user=args.peer_user,
+    )
+    sec.check(args.listen, args.connect, args.zenoh_config)
+    sec.check_tls_files()
+    return sec
 
 
 def station_main(
@@ -231,7 +284,10 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
     except OSError as exc:
         raise UsageError(f"cannot create --out {opts.out_dir}: {exc.strerror}") from None
     summary: dict[str, Any] = {"role": role.role, "rate_hz": role.rate_hz, "started_unix_s": time.time()}
-    session = open_session(opts.listen, opts.connect, opts.zenoh_config, opts.expected_delay_ms)
+    session = open_session(
+        opts.listen, opts.connect, opts.zenoh_config, opts.expected_delay_ms,
+        security=opts.security, role=role.role, prefix=opts.prefix,
+    )  # fmt: skip
     link = PeerLink(session, role.role, prefix=opts.prefix, intercept=receive_hook)
     emulated: EmulatedDrive | None = None
     bus: can.BusABC | None = None

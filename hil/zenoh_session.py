@@ -9,6 +9,7 @@ a session takes about 4T to open, so open/accept timeouts are set from the expec
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from hil.cli_errors import UsageError
 from hil.link_security import LinkSecurity
 from hil.wire import DEFAULT_PREFIX
 
+_SOURCE_LOCATION = re.compile(r" at \S+\.rs:\d+\.?")
 _PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
 
 
@@ -92,5 +94,6 @@ def open_session(
     config = make_config(listen, connect, config_file, expected_delay_ms, security=security, role=role, prefix=prefix)
     try:
         return zenoh.open(config)
-    except Exception as exc:
-        raise UsageError(f"cannot open Zenoh session: {exc}") from None
+    except Exception as exc:  # one line, without the Rust source locations zenoh appends
+        text = " ".join(_SOURCE_LOCATION.sub("", str(exc)).split())
+        raise UsageError(f"cannot open Zenoh session: {text}") from None

@@ -249,9 +249,10 @@ def test_files_are_checked_with_one_line_errors(certs: Path, tmp_path: Path) -> 
         (LinkSecurity(tls_ca="ca.pem", peer_cn="x"), "--peer-cn needs --mtls"),
         (LinkSecurity(peer_user="x"), "--peer-user needs --user-dictionary"),
         (LinkSecurity(user="x"), "--password-file .* is missing"),
-        (LinkSecurity(), "endpoint tls/127.0.0.1:1 needs --tls-ca"),
+        (LinkSecurity(), "--connect tls/127.0.0.1:1 needs --tls-ca"),
+        (LinkSecurity(tls_ca="ca.pem"), "--listen tls/127.0.0.1:2 needs --tls-cert"),
     ],
 )
 def test_combinations_that_cannot_work_are_refused(security: LinkSecurity, match: str) -> None:
     with pytest.raises(UsageError, match=match):
-        security.check(["tls/127.0.0.1:1"], None)
+        security.check(["tls/127.0.0.1:2"], ["tls/127.0.0.1:1"], None)

@@ -1,0 +1,126 @@
+"""The stations' secured-link options, with real station processes on loopback."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from hil import wire
+from hil.link_security import LinkSecurity
+from hil.station import parse_options
+from hil.wire import MasterState
+from hil.zenoh_session import open_session
+
+ROOT = Path(__file__).resolve().parents[2]
+PREFIX_ROOT = "test/secure-station"
+
+
+@pytest.fixture(scope="module")
+def certs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("certs")
+    subprocess.run([str(ROOT / "scripts" / "make_certs.sh"), str(out)], check=True, capture_output=True)
+    (out / "bad.pem").write_text("-----BEGIN CERTIFICATE-----\nnot base64\n-----END CERTIFICATE-----\n")
+    return out
+
+
+def tls_args(certs: Path, name: str, peer: str) -> list[str]:
+    return [
+        "--tls-ca", str(certs / "ca.pem"), "--tls-cert", str(certs / f"{name}.pem"),
+        "--tls-key", str(certs / f"{name}.key"), "--mtls", "--peer-cn", f"teleop-{peer}",
+    ]  # fmt: skip
+
+
+def test_station_pair_over_mtls_and_access_control_ignores_an_intruder(launcher, tmp_path: Path, certs: Path) -> None:
+    """Slave and master over mTLS with access control, while a session with a valid certificate of another
+    name publishes master states into the slave for the whole run: the stations run, exchange their
+    states, and the slave never accepts one of the intruder's states."""
+    port = launcher.free_port()
+    ep = f"tls/127.0.0.1:{port}"
+    prefix = f"{PREFIX_ROOT}/{port}"
+    slave = launcher.start(
+        "slave", "slave_station", "--listen", ep, *tls_args(certs, "slave", "master"), "--duration", "4",
+        "--prefix", prefix, "--out", str(tmp_path / "s"),
+    )  # fmt: skip
+    intruder_sec = LinkSecurity(str(certs / "ca.pem"), str(certs / "intruder.pem"), str(certs / "intruder.key"), True)
+    intruder = open_session(connect=[ep], security=intruder_sec)
+    no_cert = open_session(connect=[ep], security=LinkSecurity(tls_ca=str(certs / "ca.pem")))
+    deadline = time.monotonic() + 30
+    while not list(intruder.info.peers_zid()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    intruder_links, no_cert_links = len(list(intruder.info.peers_zid())), len(list(no_cert.info.peers_zid()))
+    no_cert.close()
+    assert intruder_links == 1, "the intruder's certificate is valid: it has a link, but the link carries nothing"
+    assert no_cert_links == 0, "a session without a certificate gets no link"
+    stop = threading.Event()
+
+    def intrude() -> None:
+        pub = intruder.declare_publisher(wire.state_key(prefix, "master"))
+        token = intruder.liveliness().declare_token(wire.alive_key(prefix, "master", 0xBAD))
+        k = 0
+        while not stop.wait(0.001):
+            k += 1
+            pub.put(wire.encode(MasterState(0, 0.05, 0, 0, 0, 0), boot_id=0xBAD, seq=k, send_time_ns=time.time_ns()))
+        token.undeclare()
+        pub.undeclare()
+
+    thread = threading.Thread(target=intrude)
+    thread.start()
+    try:
+        master = launcher.start(
+            "master", "master_station", "--connect", ep, *tls_args(certs, "master", "slave"), "--duration", "3",
+            "--prefix", prefix, "--out", str(tmp_path / "m"),
+        )  # fmt: skip
+        assert master.wait(60) == 0, launcher.log("master")
+        assert slave.wait(60) == 0, launcher.log("slave")
+    finally:
+        stop.set()
+        thread.join()
+        intruder.close()
+    s = json.loads((tmp_path / "s" / "slave_summary.json").read_text())
+    m = json.loads((tmp_path / "m" / "master_summary.json").read_text())
+    # only the master's incarnation was ever accepted, and its liveliness token was the only one seen
+    assert s["link"]["accepted"] > 100 and s["link"]["peer_restarts"] == 0 and s["link"]["dropped_total"] == 0
+    assert s["link"]["peer_appeared"] == 1
+    assert m["link"]["accepted"] > 100 and m["link"]["peer_restarts"] == 0
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (["--tls-ca", "/nonexistent/ca.pem"], "argument --tls-ca: cannot read /nonexistent/ca.pem: No such file"),
+        (["--tls-cert", "{certs}/ca.key", "--tls-key", "{certs}/ca.key"], "--tls-cert: {certs}/ca.key holds no"),
+        (["--tls-cert", "{certs}/master.pem", "--tls-key", "{certs}/master.pem"], "--tls-key: {certs}/master.pem"),
+        (["--tls-cert", "{certs}/master.pem"], "--tls-cert and --tls-key go together"),
+        (["--tls-cert", "{certs}/master.pem", "--tls-key", "{certs}/slave.key"], "key values mismatch"),
+        (["--tls-ca", "{certs}/bad.pem"], "--tls-ca: {certs}/bad.pem is not a usable CA certificate"),
+        (["--tls-ca", "{certs}/ca.pem", "--mtls"], "--mtls needs --tls-ca, --tls-cert and --tls-key"),
+        (["--connect", "tls/127.0.0.1:9"], "--connect tls/127.0.0.1:9 needs --tls-ca"),
+        (["--user", "alice"], "--password-file (or $TELEOP_ZENOH_PASSWORD) is missing"),
+        (["--user", "alice", "--password-file", "/nonexistent"], "--password-file: cannot read /nonexistent"),
+        (["--user-dictionary", "{certs}"], "--user-dictionary: cannot read"),
+        (["--peer-user", "bob"], "--peer-user needs --user-dictionary"),
+    ],
+)
+def test_bad_security_options_are_one_line_and_exit_2(capsys, certs, args, match):
+    args = [a.format(certs=certs) for a in args]
+    with pytest.raises(SystemExit) as exc:
+        parse_options("master", args)
+    assert exc.value.code == 2
+    out = capsys.readouterr().err.strip().splitlines()
+    assert len(out) == 1 and out[0].startswith("master-station: error: ") and match.format(certs=certs) in out[0], out
+
+
+def test_the_station_command_exits_2_on_a_key_it_cannot_read(launcher, tmp_path: Path, certs: Path) -> None:
+    key = certs  # a directory: unreadable as a file, even for root (who can read a chmod 0 file)
+    p = launcher.start(
+        "bad", "slave_station", "--tls-ca", str(certs / "ca.pem"), "--tls-cert", str(certs / "slave.pem"),
+        "--tls-key", str(key), "--listen", "tls/127.0.0.1:9", "--out", str(tmp_path / "o"),
+    )  # fmt: skip
+    assert p.wait(60) == 2
+    out = launcher.log("bad").strip().splitlines()
+    assert len(out) == 1 and f"--tls-key: cannot read {key}: Is a directory" in out[0], out
