@@ -256,3 +256,47 @@ def test_files_are_checked_with_one_line_errors(certs: Path, tmp_path: Path) -> 
 def test_combinations_that_cannot_work_are_refused(security: LinkSecurity, match: str) -> None:
     with pytest.raises(UsageError, match=match):
         security.check(["tls/127.0.0.1:2"], ["tls/127.0.0.1:1"], None)
+
+
+EXAMPLES = ROOT / "examples" / "zenoh"
+
+
+@pytest.fixture
+def example_dir(certs: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A working directory laid out as the examples expect: certs/ and users.txt (plus a known intruder)."""
+    (tmp_path / "certs").symlink_to(certs)
+    (tmp_path / "users.txt").write_text((EXAMPLES / "users.txt").read_text() + "teleop-intruder:i-pass\n")
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+@pytest.mark.parametrize(
+    ("slave_file", "master_file", "intruder"),
+    [
+        ("tls_slave.json5", "tls_master.json5", None),
+        ("mtls_acl_slave.json5", "mtls_acl_master.json5", "mtls"),
+        ("usrpwd_slave.json5", "usrpwd_master.json5", "usrpwd"),
+    ],
+)
+def test_example_configs_link_the_stations_and_keep_intruders_out(
+    example_dir: Path, certs: Path, sessions: Sessions, slave_file: str, master_file: str, intruder: str | None
+) -> None:
+    ep = f"{'tcp' if intruder == 'usrpwd' else 'tls'}/127.0.0.1:{free_port()}"
+    slave_s = sessions.open("slave", listen=[ep], config_file=EXAMPLES / slave_file)
+    slave = sessions.link(slave_s, "slave")
+    master = sessions.link(sessions.open(connect=[ep], config_file=EXAMPLES / master_file), "master")
+    assert wait_for(lambda: slave.peer_seen and master.peer_seen and master.matched)
+    if intruder is not None:
+        at_slave = RawCounter(slave_s, wire.state_key(PREFIX, "master"), master.boot_id)
+        # a valid identity that is not the master's: a certificate of another name, a known user of another name
+        bad = mtls(certs, "intruder") if intruder == "mtls" else LinkSecurity(user="teleop-intruder", password="i-pass")
+        other = sessions.open(connect=[ep], security=bad)
+        assert wait_for(lambda: links(other) == 1)
+        intrude(other, boot_id=0xBAD)
+    for k in range(1, 21):
+        master.publish(MasterState(k * 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0))
+        time.sleep(0.001)
+    assert wait_for(lambda: slave.state_inbox.accepted > 0)
+    assert slave.state_inbox.peer_restarts == 0 and slave.peer_appeared == 1
+    if intruder is not None:
+        assert at_slave.other == 0
