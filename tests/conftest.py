@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import socket
 import subprocess
 import sys
@@ -51,3 +52,14 @@ def launcher(tmp_path):
     lx = Launcher(tmp_path)
     yield lx
     lx.close()
+
+
+@pytest.fixture(scope="module")
+def make_certs(tmp_path_factory):
+    """A test CA and the master, slave, intruder and rogue certificates (scripts/make_certs.sh), once per module."""
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl is not installed (scripts/make_certs.sh needs it)")
+    out = tmp_path_factory.mktemp("certs")
+    script = Path(__file__).resolve().parents[1] / "scripts" / "make_certs.sh"
+    subprocess.run([str(script), str(out)], check=True, capture_output=True)
+    return out

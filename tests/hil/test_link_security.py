@@ -8,7 +8,6 @@ made once for the module.
 from __future__ import annotations
 
 import socket
-import subprocess
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -30,11 +29,9 @@ NO_LINK_WAIT_S = 1.0  # open() returns after its first connect attempt; a refuse
 
 
 @pytest.fixture(scope="module")
-def certs(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("certs")
-    subprocess.run([str(ROOT / "scripts" / "make_certs.sh"), str(out)], check=True, capture_output=True)
-    (out / "users.txt").write_text("teleop-master:m-pass\nteleop-slave:s-pass\nteleop-intruder:i-pass\n")
-    return out
+def certs(make_certs: Path) -> Path:
+    (make_certs / "users.txt").write_text("teleop-master:m-pass\nteleop-slave:s-pass\nteleop-intruder:i-pass\n")
+    return make_certs
 
 
 def free_port() -> int:

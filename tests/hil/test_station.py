@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
 import threading
 import time
 from pathlib import Path
@@ -16,16 +15,13 @@ from hil.station import parse_options
 from hil.wire import MasterState
 from hil.zenoh_session import open_session
 
-ROOT = Path(__file__).resolve().parents[2]
 PREFIX_ROOT = "test/secure-station"
 
 
 @pytest.fixture(scope="module")
-def certs(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("certs")
-    subprocess.run([str(ROOT / "scripts" / "make_certs.sh"), str(out)], check=True, capture_output=True)
-    (out / "bad.pem").write_text("-----BEGIN CERTIFICATE-----\nnot base64\n-----END CERTIFICATE-----\n")
-    return out
+def certs(make_certs: Path) -> Path:
+    (make_certs / "bad.pem").write_text("-----BEGIN CERTIFICATE-----\nnot base64\n-----END CERTIFICATE-----\n")
+    return make_certs
 
 
 def tls_args(certs: Path, name: str, peer: str) -> list[str]:
