@@ -25,6 +25,7 @@ from typing import Any
 
 from hil.cli_errors import UsageError, positive_float
 from hil.config import to_toml
+from hil.link import peer_of
 from teleop.hil_metrics import hil_figures, hil_metrics
 from teleop.rundir import new_run_dir, summary_table, write_json
 from teleop.scenario import Scenario
@@ -49,6 +50,10 @@ def register(sub: Any) -> None:
     )  # fmt: skip
     p.add_argument("--rerun-connect", metavar="URL",
                    help="both stations also log live to this Rerun viewer (e.g. rerun+http://127.0.0.1:9876/proxy)")
+    p.add_argument(
+        "--tls-dir", metavar="DIR",
+        help="secured link: mutual TLS and access control with the certificates of scripts/make_certs.sh DIR",
+    )  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(run=run)
 
@@ -139,17 +144,46 @@ def local_topology() -> Topology:
     return Topology(f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}")
 
 
+TLS_FILES = ("ca.pem", "master.pem", "master.key", "slave.pem", "slave.key")
+
+
+def check_tls_dir(path: str) -> Path:
+    """The --tls-dir directory, holding what scripts/make_certs.sh writes; UsageError naming what is missing."""
+    d = Path(path)
+    for name in TLS_FILES:
+        if not (d / name).is_file():
+            raise UsageError(f"argument --tls-dir: {d / name} is missing (make them: scripts/make_certs.sh {d})")
+    return d.resolve()
+
+
+def secured_station_args(tls_dir: Path, role: str) -> list[str]:
+    """Station options for mutual TLS with the certificates of make_certs.sh (CN teleop-<role>) and access
+    control that admits only the peer's certificate."""
+    return [
+        "--tls-ca", str(tls_dir / "ca.pem"), "--tls-cert", str(tls_dir / f"{role}.pem"),
+        "--tls-key", str(tls_dir / f"{role}.key"), "--mtls", "--peer-cn", f"teleop-{peer_of(role)}",
+    ]  # fmt: skip
+
+
+def as_tls(endpoint: str) -> str:
+    """The tls/ endpoint at the address of a tcp/ one (TLS runs over TCP, so the proxy forwards it as is)."""
+    return "tls/" + endpoint.partition("/")[2]
+
+
 def run(args: argparse.Namespace) -> int:
     sc = scenario_from_args(args)
     if sc.paper:
         raise UsageError("--paper is the offline engine's idealised timing; the demo runs in real time")
+    tls_dir = None if args.tls_dir is None else check_tls_dir(args.tls_dir)
     try:
         run_dir = new_run_dir(args.out, "demo")
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     (run_dir / "scenario.toml").write_text(to_toml(sc))
     start_timeout = args.start_timeout or 20.0 + 4 * sc.delay_ms * 1e-3
-    status = run_processes(sc, run_dir, start_timeout, local_topology(), args.mechanism, args.rerun_connect)
+    status = run_processes(
+        sc, run_dir, start_timeout, local_topology(), args.mechanism, args.rerun_connect, tls_dir=tls_dir
+    )
     metrics = hil_metrics(sc, run_dir, interrupted=status != "completed")
     write_json(run_dir / "metrics.json", metrics)
     hil_figures(run_dir, sc, plots=not args.no_plots)
@@ -176,8 +210,12 @@ def run_processes(
     topo: Topology,
     mechanism: str = "proxy",
     rerun_connect: str | None = None,
+    tls_dir: Path | None = None,
 ) -> str:
-    """Run netem (proxy mechanism), slave and master; return "completed", "interrupted" or "failed: <reason>"."""
+    """Run netem (proxy mechanism), slave and master; return "completed", "interrupted" or "failed: <reason>".
+
+    With tls_dir the stations use mutual TLS and access control (`secured_station_args`) on the tcp/
+    addresses of the topology; the proxy forwards the TLS bytes unchanged."""
     procs = Processes(run_dir)
     wrap = topo.wrappers
     prefix = f"teleop/{run_dir.name}".replace(" ", "_")
@@ -192,6 +230,11 @@ def run_processes(
     if rerun_connect:
         common += ["--rerun-connect", rerun_connect, "--rerun-recording-id", run_dir.name]
     master_connect = topo.proxy_listen if mechanism == "proxy" else topo.slave_listen
+    slave_listen = topo.slave_listen
+    secured: dict[str, list[str]] = {"master": [], "slave": []}
+    if tls_dir is not None:
+        slave_listen, master_connect = as_tls(slave_listen), as_tls(master_connect)
+        secured = {role: secured_station_args(tls_dir, role) for role in secured}
 
     def interrupt(signum: int, _frame: Any) -> None:
         raise _Interrupted
@@ -207,12 +250,12 @@ def run_processes(
             ])  # fmt: skip
             _wait_ready(run_dir / "netem.ready", procs, "netem", 15.0)
         procs.start("slave", [
-            *wrap.get("slave", []), py, "-m", "slave_station", "--listen", topo.slave_listen,
-            "--duration", f"{sc.duration_s + delay_s + 0.5}", *common,
+            *wrap.get("slave", []), py, "-m", "slave_station", "--listen", slave_listen,
+            "--duration", f"{sc.duration_s + delay_s + 0.5}", *common, *secured["slave"],
         ])  # fmt: skip
         procs.start("master", [
             *wrap.get("master", []), py, "-m", "master_station", "--connect", master_connect,
-            "--duration", f"{sc.duration_s}", *common,
+            "--duration", f"{sc.duration_s}", *common, *secured["master"],
         ])  # fmt: skip
         status = _watch(procs, sc, start_timeout_s)
     except _Interrupted:

@@ -100,3 +100,21 @@ def test_demo_with_receive_side_playout(tmp_path):
     # playout releases at the sender's clock + T: the measured delay is T to within a fraction of a ms
     assert 100.0 <= m["measured_delay_ms"]["p50"] < 100.5
     assert m["playout"]["slave"]["counts"]["delivered"] > 2000
+
+
+def test_secured_demo_runs_over_mutual_tls_through_the_proxy(tmp_path, make_certs):
+    """--tls-dir: the stations use mutual TLS and access control; the netem proxy forwards the TLS bytes, and
+    the slave's certificate names 127.0.0.1, the proxy's address the master connects to."""
+    out = tmp_path / "run"
+    r = demo("--tls-dir", str(make_certs), "--delay-ms", "50", "--duration", "3", "--no-plots", "--out", str(out))
+    assert r.returncode == 0, r.stdout + r.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["stable"] is True and m["measured_delay_ms"]["p50"] >= 50.0
+    s = json.loads((out / "slave_summary.json").read_text())
+    assert s["link"]["accepted"] > 1000 and s["link"]["peer_restarts"] == 0
+    assert json.loads((out / "netem_stats.json").read_text())["directions"]["up"]["bytes"] > 0
+    r = demo("--tls-dir", str(tmp_path / "none"), "--out", str(tmp_path / "x"))
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+        f"teleop demo: error: argument --tls-dir: {tmp_path / 'none' / 'ca.pem'} is missing "
+        f"(make them: scripts/make_certs.sh {tmp_path / 'none'})"
+    ]
