@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+import urllib.parse
+from collections.abc import Callable
+from pathlib import Path
 from typing import NoReturn
 
 
@@ -61,3 +64,84 @@ def positive_int(text: str) -> int:
     if value <= 0:
         raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
     return value
+
+
+def int_in(low: int, high: int) -> Callable[[str], int]:
+    """argparse type: an integer in low..high."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be in {low}..{high}, got {text}")
+        return value
+
+    parse.__name__ = f"int_in_{low}_{high}"
+    return parse
+
+
+seed = int_in(0, 2**63 - 1)
+"""argparse type: a random seed, 0..2**63-1 (what a TOML file holds)."""
+
+
+def key_chunk(text: str) -> str:
+    """argparse type: one chunk of a Zenoh key expression (non-empty, without / * $ # ?)."""
+    if not text or set(text) & set("/*$#?"):
+        raise argparse.ArgumentTypeError(f"must be a non-empty name without / * $ # ?, got {text!r}")
+    return text
+
+
+def key_prefix(text: str) -> str:
+    """argparse type: a Zenoh key expression prefix: chunks separated by /, each a `key_chunk`."""
+    if not all(c and not set(c) & set("*$#?") for c in text.split("/")):
+        raise argparse.ArgumentTypeError(f"must be non-empty chunks between single / without * $ # ?, got {text!r}")
+    return text
+
+
+def rerun_url(text: str) -> str:
+    """argparse type: a Rerun gRPC URL, rerun+http://HOST:PORT/proxy (scheme rerun, rerun+http or rerun+https)."""
+    parts = urllib.parse.urlsplit(text)
+    try:
+        port_ok = parts.port is None or parts.port > 0
+    except ValueError:
+        port_ok = False
+    if parts.scheme not in ("rerun", "rerun+http", "rerun+https") or not parts.hostname or not port_ok \
+            or parts.path != "/proxy":  # fmt: skip
+        raise argparse.ArgumentTypeError(f"not a Rerun gRPC URL: {text!r} (expected rerun+http://HOST:PORT/proxy)")
+    return text
+
+
+def file_to_write(text: str) -> Path:
+    """argparse type: a file that can be created: not a directory, below a directory (or one still to make)."""
+    path = Path(text)
+    if not text or path.is_dir():
+        raise argparse.ArgumentTypeError(f"must be a file name, got the directory {text!r}")
+    ancestor = path.parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise argparse.ArgumentTypeError(f"cannot write {text}: {ancestor} is not a directory")
+    return path
+
+
+def can_log_file(text: str) -> Path:
+    """argparse type: a CAN log to write, of a type python-can writes (.asc, .blf, .log, .csv, ...)."""
+    import can  # only the commands that log CAN traffic need it
+
+    path = file_to_write(text)
+    if path.suffix.lower() not in can.io.MESSAGE_WRITERS:
+        known = ", ".join(sorted(can.io.MESSAGE_WRITERS))
+        raise argparse.ArgumentTypeError(f"unsupported file type {path.suffix or text!r} (use {known})")
+    return path
+
+
+def can_interface(text: str) -> str:
+    """argparse type: a python-can interface name (one of can.VALID_INTERFACES, plugins included)."""
+    import can
+
+    if text not in can.VALID_INTERFACES:
+        known = ", ".join(sorted(can.VALID_INTERFACES))
+        raise argparse.ArgumentTypeError(f"unknown python-can interface {text!r} (known: {known})")
+    return text

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 import types
 import typing
@@ -85,7 +86,15 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], path: str = "") -> T:
     except ValueError as exc:
         if isinstance(exc, ConfigError):
             raise
-        raise ConfigError(f"{path}: {exc}" if path else str(exc)) from None
+        raise ConfigError(_within(path, str(exc), fields)) from None
+
+
+def _within(path: str, message: str, fields: Mapping[str, Any]) -> str:
+    """A dataclass's own validation message, with the dotted path of its table in front (once)."""
+    head = re.split(r"[\s:.]", message, maxsplit=1)[0]
+    if not path or message.startswith((f"{path}.", f"{path}:")):
+        return message
+    return f"{path}.{message}" if head in fields else f"{path}: {message}"
 
 
 def load_toml(cls: type[T], path: str | Path, own_keys_only: bool = False) -> T:

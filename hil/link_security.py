@@ -19,6 +19,7 @@ with another name, the peer's name used for this station's keys) gets a link tha
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import ssl
@@ -62,6 +63,13 @@ def read_password(path: str | None) -> str | None:
             raise UsageError(f"argument --password-file: {path} is empty (the password is its first line)")
         return lines[0]
     return os.environ.get(PASSWORD_ENV) or None
+
+
+def user_name(text: str) -> str:
+    """argparse type: a user name of the `user:password` dictionary (non-empty, no `:`, no white space)."""
+    if not text or ":" in text or any(c.isspace() for c in text):
+        raise argparse.ArgumentTypeError(f"must be a non-empty name without `:` or white space, got {text!r}")
+    return text
 
 
 def check_dictionary(path: str) -> str:

@@ -31,17 +31,27 @@ import can
 
 from hil.can402.client import DriveClient, Feedback
 from hil.can402.host import EmulatedDrive
-from hil.cli_errors import OneLineArgumentParser, UsageError, non_negative_float, positive_float, positive_int
+from hil.cli_errors import (
+    OneLineArgumentParser,
+    UsageError,
+    can_interface,
+    can_log_file,
+    key_prefix,
+    non_negative_float,
+    positive_float,
+    positive_int,
+    rerun_url,
+)
 from hil.config import ConfigError, load_toml
 from hil.link import PeerLink
-from hil.link_security import PASSWORD_ENV, LinkSecurity, check_dictionary, read_password, read_pem
+from hil.link_security import PASSWORD_ENV, LinkSecurity, check_dictionary, read_password, read_pem, user_name
 from hil.loop import CycleLoop, TraceQueue
 from hil.record import TraceWriter
 from hil.rerun_log import RerunSink, TeeSink
 from hil.scaling import DriveScaling
 from hil.servo import ServoAxis
 from hil.wire import DEFAULT_PREFIX
-from hil.zenoh_session import check_endpoint, open_session
+from hil.zenoh_session import endpoint_arg, open_session
 
 SPIN_US = 50.0  # measured: 100 us busy-waits of three processes on 2 cores delay each other's wake-ups
 EXIT_NO_PEER = 3
@@ -96,7 +106,7 @@ class StationOptions:
     peer_timeout_s: float
     out_dir: Path
     config: str | None
-    can_log: str | None
+    can_log: Path | None
     playout_delay_ms: float | None
     rerun_connect: str | None
     rerun_save: bool
@@ -110,7 +120,7 @@ def build_parser(role: str) -> OneLineArgumentParser:
     p.add_argument("--rate", type=positive_float, metavar="HZ", help="control rate (default: config or 1000)")
     p.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds (default: run)")
     p.add_argument(
-        "--can-interface", default="inproc",
+        "--can-interface", type=can_interface, default="inproc",
         help="python-can interface: inproc (default, emulated drive in this process), virtual, socketcan, ...",
     )  # fmt: skip
     p.add_argument("--can-channel", help="python-can channel (default: a private one for the emulated drive)")
@@ -119,18 +129,21 @@ def build_parser(role: str) -> OneLineArgumentParser:
         "--external-drive", action="store_true",
         help="do not host an emulated drive: talk to the one on the bus (real, or `teleop drive`)",
     )  # fmt: skip
-    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to listen on")
-    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to connect to")
+    p.add_argument("--listen", action="append", type=endpoint_arg, default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to listen on")  # fmt: skip
+    p.add_argument("--connect", action="append", type=endpoint_arg, default=[], metavar="ENDPOINT",
+                   help="Zenoh endpoint to connect to")  # fmt: skip
     p.add_argument("--zenoh-config", metavar="FILE", help="Zenoh config file (json5)")
     add_security_arguments(p)
-    p.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"key expression prefix ({DEFAULT_PREFIX})")
+    p.add_argument("--prefix", type=key_prefix, default=DEFAULT_PREFIX,
+                   help=f"key expression prefix ({DEFAULT_PREFIX})")  # fmt: skip
     p.add_argument(
         "--expected-delay-ms", type=non_negative_float, default=0.0,
         help="one-way delay on the link, for Zenoh's open/accept timeouts (0)",
     )  # fmt: skip
     p.add_argument("--peer-timeout", type=positive_float, default=60.0, metavar="S", help="wait for the peer (60)")
     p.add_argument("--out", metavar="DIR", default=".", help="directory for the trace and summary (.)")
-    p.add_argument("--can-log", metavar="FILE", help="log the drive's CAN traffic (.asc or .blf)")
+    p.add_argument("--can-log", type=can_log_file, metavar="FILE", help="log the drive's CAN traffic (.asc or .blf)")
     p.add_argument(
         "--playout-delay-ms", type=non_negative_float, metavar="MS",
         help="release each received state at its send time + MS (netem playout; needs synchronised clocks)",
@@ -139,7 +152,7 @@ def build_parser(role: str) -> OneLineArgumentParser:
         "--spin-us", type=non_negative_float, default=SPIN_US, metavar="US",
         help=f"busy-wait the last US before each deadline ({SPIN_US:g}); more is steadier but costs CPU",
     )  # fmt: skip
-    p.add_argument("--rerun-connect", metavar="URL", help="log live to a Rerun viewer (rerun+http://HOST:9876/proxy)")
+    p.add_argument("--rerun-connect", type=rerun_url, metavar="URL", help="log live to a Rerun viewer (rerun+http://HOST:9876/proxy)")
     p.add_argument("--rerun-save", action="store_true", help="log to <out>/<role>.rrd at full rate")
     p.add_argument("--rerun-recording-id", metavar="ID", help="Rerun recording id (default: the --prefix)")
     return p
@@ -147,11 +160,6 @@ def build_parser(role: str) -> OneLineArgumentParser:
 
 def parse_options(role: str, argv: Sequence[str] | None) -> tuple[StationOptions, argparse.Namespace]:
     args = build_parser(role).parse_args(argv)
-    try:
-        for e in (*args.listen, *args.connect):
-            check_endpoint(e)
-    except UsageError as exc:
-        build_parser(role).error(str(exc))
     if args.node_id > 127:
         build_parser(role).error(f"argument --node-id: must be 1..127, got {args.node_id}")
     if args.external_drive and args.can_channel is None:
@@ -197,7 +205,8 @@ def add_security_arguments(p: argparse.ArgumentParser) -> None:
         "--tls-skip-name-check", action="store_true",
         help="accept a listener certificate that does not name the host connected to (a proxy); the CA is checked",
     )  # fmt: skip
-    g.add_argument("--user", metavar="NAME", help="user name presented when connecting (with --password-file)")
+    g.add_argument("--user", type=user_name, metavar="NAME",
+                   help="user name presented when connecting (with --password-file)")  # fmt: skip
     g.add_argument(
         "--password-file", metavar="FILE", help=f"file whose first line is the password of --user (or ${PASSWORD_ENV})"
     )
@@ -207,7 +216,7 @@ def add_security_arguments(p: argparse.ArgumentParser) -> None:
         help="access control: only the certificate with this common name exchanges the link's keys (needs --mtls)",
     )  # fmt: skip
     g.add_argument(
-        "--peer-user", metavar="NAME",
+        "--peer-user", type=user_name, metavar="NAME",
         help="access control: only this user (from --user-dictionary) exchanges the link's keys with our listeners",
     )  # fmt: skip
 
@@ -258,7 +267,7 @@ def load_role_config(cls: type, path: str | None) -> Any:
     try:
         return load_toml(cls, path, own_keys_only=True) if path else cls()
     except ConfigError as exc:
-        raise UsageError(str(exc)) from None
+        raise UsageError(f"--config: {exc}") from None
 
 
 def _log(role: str, text: str) -> None:

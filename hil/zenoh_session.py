@@ -8,6 +8,7 @@ a session takes about 4T to open, so open/accept timeouts are set from the expec
 
 from __future__ import annotations
 
+import argparse
 import json
 import re
 from collections.abc import Sequence
@@ -36,6 +37,14 @@ def check_endpoint(endpoint: str) -> str:
     return endpoint
 
 
+def endpoint_arg(text: str) -> str:
+    """argparse type: a Zenoh endpoint, checked by `check_endpoint`."""
+    try:
+        return check_endpoint(text)
+    except UsageError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def timeouts_for_delay_ms(one_way_delay_ms: float) -> int:
     """open/accept timeout (ms) that lets a session open through a one-way delay: 4T + 10 s margin."""
     return int(4 * one_way_delay_ms + 10_000)
@@ -58,7 +67,8 @@ def make_config(
         try:
             config = zenoh.Config.from_file(str(config_file))
         except Exception as exc:  # zenoh raises its own ZError for every kind of bad file
-            raise UsageError(f"cannot load Zenoh config {config_file}: {exc}") from None
+            text = " ".join(_SOURCE_LOCATION.sub("", str(exc)).split())
+            raise UsageError(f"cannot load --zenoh-config {config_file}: {text}") from None
     else:
         config = zenoh.Config()
         config.insert_json5("mode", json.dumps(mode))

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import bisect
 import csv
+import dataclasses
 import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
+
+from hil.config import from_mapping
 
 
 class ForceProfile(Protocol):
@@ -150,7 +153,12 @@ def make_profile(spec: dict[str, Any]) -> ForceProfile:
     kind = spec.pop("kind", "pulse")
     if kind not in PROFILES:
         raise ValueError(f"operator.kind: unknown profile {kind!r} (known: {', '.join(PROFILES)})")
+    profile = PROFILES[kind]
+    if dataclasses.is_dataclass(profile):  # fields type-checked, unknown keys named
+        return from_mapping(profile, spec, "operator")
     try:
-        return PROFILES[kind](**spec)
+        return profile(**spec)
     except TypeError as exc:
         raise ValueError(f"operator: bad field for {kind} profile ({exc})") from None
+    except ValueError as exc:
+        raise ValueError(f"operator.path: {exc}") from None

@@ -16,14 +16,19 @@ from hil.cli_errors import (
     OneLineArgumentParser,
     UsageError,
     fail,
+    file_to_write,
+    int_in,
+    key_chunk,
     non_negative_float,
     positive_float,
     positive_int,
+    seed,
 )
-from hil.zenoh_session import check_endpoint, timeouts_for_delay_ms
+from hil.zenoh_session import endpoint_arg, timeouts_for_delay_ms
 from netem.model import DISTRIBUTIONS, LinkParams, NetemModel, ScheduleRunner, load_schedule
 
 PROG = "netem"
+RT_PRIORITY = int_in(0, 99)  # SCHED_FIFO priorities on Linux: 1..99 (0: normal scheduling)
 
 
 def _percent(text: str) -> float:
@@ -33,11 +38,11 @@ def _percent(text: str) -> float:
     return value
 
 
-def _endpoint(text: str) -> str:
-    try:
-        return check_endpoint(text)
-    except UsageError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
+def _interface_name(text: str) -> str:
+    """A Linux network interface name: 1..15 characters, no / or white space."""
+    if not 0 < len(text) < 16 or "/" in text or any(c.isspace() for c in text) or text in (".", ".."):
+        raise argparse.ArgumentTypeError(f"not a network interface name: {text!r}")
+    return text
 
 
 def _delays_list(text: str) -> list[float]:
@@ -75,39 +80,39 @@ def build_parser() -> OneLineArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("proxy", help="delay proxy between two Zenoh endpoints (TCP and UDP)")
-    p.add_argument("--listen", action="append", type=_endpoint, required=True,
+    p.add_argument("--listen", action="append", type=endpoint_arg, required=True,
                    help="endpoint the client station connects to, e.g. tcp/127.0.0.1:7448 (repeatable)")
-    p.add_argument("--upstream", action="append", type=_endpoint, required=True,
+    p.add_argument("--upstream", action="append", type=endpoint_arg, required=True,
                    help="endpoint of the peer station, paired in order with --listen (repeatable)")
     _add_model_args(p, defaults=True)
     p.add_argument("--up-delay-ms", type=non_negative_float, help="delay client -> upstream (overrides --delay-ms)")
     p.add_argument("--down-delay-ms", type=non_negative_float, help="delay upstream -> client (overrides --delay-ms)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the jitter/loss draws")
+    p.add_argument("--seed", type=seed, default=0, help="seed of the jitter/loss draws")
     p.add_argument("--schedule", type=Path, help="JSON list of timed changes, e.g. [{\"at_s\": 10, \"delay_ms\": 500}]")
-    p.add_argument("--control", type=_endpoint, help="listen endpoint of the control queryable (for netem set/stats)")
-    p.add_argument("--name", default="proxy", help="control key: netem/NAME/{set,stats}")
-    p.add_argument("--ready-file", type=Path, help="write the ready line to this file too")
-    p.add_argument("--stats-json", type=Path, help="write the final statistics here (default: stdout)")
+    p.add_argument("--control", type=endpoint_arg, help="listen endpoint of the control queryable (netem set/stats)")
+    p.add_argument("--name", type=key_chunk, default="proxy", help="control key: netem/NAME/{set,stats}")
+    p.add_argument("--ready-file", type=file_to_write, help="write the ready line to this file too")
+    p.add_argument("--stats-json", type=file_to_write, help="write the final statistics here (default: stdout)")
     p.add_argument("--max-rate-mbps", type=positive_float, default=100.0, help="memory bound: rate x delay")
     p.add_argument("--spin-us", type=non_negative_float, default=80.0, help="busy-wait before each release")
-    p.add_argument("--rt-priority", type=int, default=0,
+    p.add_argument("--rt-priority", type=RT_PRIORITY, default=0,
                    help="SCHED_FIFO priority of the release/receive threads (0: normal scheduling)")
 
     s = sub.add_parser("set", help="change a running netem instance (proxy or station playout)")
-    s.add_argument("--connect", type=_endpoint, required=True, help="its control endpoint")
-    s.add_argument("--name", default="proxy")
+    s.add_argument("--connect", type=endpoint_arg, required=True, help="its control endpoint")
+    s.add_argument("--name", type=key_chunk, default="proxy")
     s.add_argument("--direction", default="both", help="both (default), up, down, or a playout direction")
     _add_model_args(s, defaults=False)
     s.add_argument("--outage-s", type=non_negative_float, help="take the link down now for this long")
     s.add_argument("--timeout-s", type=positive_float, default=10.0)
 
     st = sub.add_parser("stats", help="statistics of a running netem instance, as JSON")
-    st.add_argument("--connect", type=_endpoint, required=True)
-    st.add_argument("--name", default="proxy")
+    st.add_argument("--connect", type=endpoint_arg, required=True)
+    st.add_argument("--name", type=key_chunk, default="proxy")
     st.add_argument("--timeout-s", type=positive_float, default=10.0)
 
     t = sub.add_parser("tc", help="kernel netem: print the tc commands, or --apply / --clear them")
-    t.add_argument("--dev", required=True, help="interface (egress: one direction)")
+    t.add_argument("--dev", type=_interface_name, required=True, help="interface (egress: one direction)")
     _add_model_args(t, defaults=True)
     t.add_argument("--max-rate-pps", type=positive_float, default=10_000.0, help="sets the qdisc packet limit")
     g = t.add_mutually_exclusive_group()
@@ -116,13 +121,13 @@ def build_parser() -> OneLineArgumentParser:
 
     b = sub.add_parser("bench", help="measure the delay both mechanisms apply; prints JSON")
     b.add_argument("--delays-ms", type=_delays_list, default=[0, 1, 10, 200, 1000, 2000])
-    b.add_argument("--json", type=Path, help="also write the results here")
+    b.add_argument("--json", type=file_to_write, help="also write the results here")
     b.add_argument("--count", type=positive_int, default=5000, help="samples per point")
     b.add_argument("--rate-hz", type=positive_float, default=1000.0)
     b.add_argument("--mechanisms", default="direct,proxy,playout", help="comma-separated: direct, proxy, playout")
-    b.add_argument("--port-base", type=positive_int, default=17440, help="loopback ports port-base..+2")
+    b.add_argument("--port-base", type=int_in(1, 65535 - 2), default=17440, help="loopback ports port-base..+2")
     b.add_argument("--spin-us", type=non_negative_float, default=80.0)
-    b.add_argument("--rt-priority", type=int, default=0, help="SCHED_FIFO priority of release threads (0: off)")
+    b.add_argument("--rt-priority", type=RT_PRIORITY, default=0, help="SCHED_FIFO priority of release threads (0: off)")
     return parser
 
 
@@ -134,7 +139,10 @@ def _cmd_proxy(args: argparse.Namespace) -> int:
     if len(args.listen) != len(args.upstream):
         raise UsageError("give one --upstream for each --listen")
     pairs = [(parse_endpoint(a), parse_endpoint(b)) for a, b in zip(args.listen, args.upstream, strict=True)]
-    schedule = load_schedule(args.schedule) if args.schedule is not None else []
+    try:
+        schedule = load_schedule(args.schedule) if args.schedule is not None else []
+    except UsageError as exc:
+        raise UsageError(f"--schedule: {exc}") from None
     up_ms = args.delay_ms if args.up_delay_ms is None else args.up_delay_ms
     down_ms = args.delay_ms if args.down_delay_ms is None else args.down_delay_ms
     model = NetemModel({"up": _params(args, up_ms), "down": _params(args, down_ms)}, seed=args.seed)

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hil.cli_errors import UsageError, positive_float
+from hil.cli_errors import UsageError, positive_float, rerun_url
 from hil.config import to_toml
 from hil.link import peer_of
 from teleop.hil_metrics import hil_figures, hil_metrics
@@ -48,7 +48,7 @@ def register(sub: Any) -> None:
         "--mechanism", choices=("proxy", "playout"), default="proxy",
         help="netem proxy between the stations (default), or receive-side playout in each station",
     )  # fmt: skip
-    p.add_argument("--rerun-connect", metavar="URL",
+    p.add_argument("--rerun-connect", type=rerun_url, metavar="URL",
                    help="both stations also log live to this Rerun viewer (e.g. rerun+http://127.0.0.1:9876/proxy)")
     p.add_argument(
         "--tls-dir", metavar="DIR",

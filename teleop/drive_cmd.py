@@ -8,12 +8,11 @@ import json
 import signal
 import sys
 import threading
-from pathlib import Path
 
 import can
 
 from hil.can402 import EmulatedDrive
-from hil.cli_errors import OneLineArgumentParser, UsageError, non_negative_float, positive_float
+from hil.cli_errors import OneLineArgumentParser, UsageError, can_log_file, non_negative_float, positive_float, seed
 from hil.plant import Impedance
 from hil.scaling import DriveScaling
 from hil.servo import ServoAxis
@@ -63,11 +62,11 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--deterministic", action="store_true", help="advance the world by --period per SYNC")
     p.add_argument("--period", type=positive_float, default=1e-3, help="nominal SYNC period (s)")
     p.add_argument("--force-noise", type=non_negative_float, default=0.0, help="force sensor noise std (N)")
-    p.add_argument("--seed", type=int, default=0, help="force sensor noise seed")
+    p.add_argument("--seed", type=seed, default=0, help="force sensor noise seed")
     p.add_argument("--increments-per-m", type=positive_float, default=None, help="encoder resolution (1/m)")
     p.add_argument("--force-resolution", type=positive_float, default=None, help="force sensor count (N)")
     p.add_argument("--rated-force", type=positive_float, default=None, help="0x6076: force of 1000 per mille (N)")
-    p.add_argument("--log", type=Path, default=None, help="log CAN traffic to this .asc/.blf/.log file")
+    p.add_argument("--log", type=can_log_file, default=None, help="log CAN traffic to this .asc/.blf/.log file")
     p.set_defaults(run=run)
 
 
@@ -93,8 +92,6 @@ def _scaling_overrides(args: argparse.Namespace) -> dict[str, float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.log is not None and args.log.suffix.lower() not in can.io.MESSAGE_WRITERS:
-        raise UsageError(f"--log: unsupported file type {args.log.suffix!r} (use .asc, .blf, .log, .csv)")
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

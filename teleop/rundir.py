@@ -25,7 +25,7 @@ def new_run_dir(out: str | None, kind: str) -> Path:
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise ValueError(f"cannot create run directory {path}: {exc.strerror}") from None
+        raise ValueError(f"cannot create {'--out ' if out else 'run directory '}{path}: {exc.strerror}") from None
     return path
 
 

@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from hil.cli_errors import UsageError, non_negative_float, positive_float
+from hil.cli_errors import UsageError, non_negative_float, positive_float, seed
 from hil.config import ConfigError, load_toml, to_mapping, with_overrides
 from hil.record import TraceWriter
 from teleop.engine import TRACE_COLUMNS, SimulationResult, simulate
@@ -40,7 +40,7 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=positive_float, metavar="S", help="run length in s (20)")
     p.add_argument("--rate", type=positive_float, metavar="HZ", help="control rate in Hz (1000)")
     p.add_argument("--warmup", type=non_negative_float, metavar="S", help="excluded after T from metrics (1.0)")
-    p.add_argument("--seed", type=int, help="seed of every random draw (0)")
+    p.add_argument("--seed", type=seed, help="seed of every random draw (0)")
     p.add_argument("--paper", action="store_true", help="the paper's idealised timing and fast reaching laws")
 
 
@@ -48,6 +48,9 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """Defaults, then the config file, then the flags; raises UsageError for a bad config."""
     try:
         sc = load_toml(Scenario, args.config) if args.config else Scenario()
+    except ConfigError as exc:
+        raise UsageError(f"--config: {exc}") from None
+    try:
         overrides: dict[str, Any] = dict(PAPER_PRESET) if args.paper else {}
         for flag, key in (
             ("delay_ms", "delay_ms"),

@@ -87,13 +87,14 @@ def field_type(name: str) -> Any:
         if typing.get_origin(tp) is dict or tp is dict:
             return None
         if not dataclasses.is_dataclass(tp):
-            raise GridError(f"unknown parameter {name!r}: {where} is not a table")
+            raise GridError(f"--param: unknown parameter {name!r}: {where} is not a table")
         hints = typing.get_type_hints(tp)
         if part not in hints:
-            raise GridError(f"unknown parameter {name!r}: {where} has no {part!r} (known: {', '.join(sorted(hints))})")
+            known = ", ".join(sorted(hints))
+            raise GridError(f"--param: unknown parameter {name!r}: {where} has no {part!r} (known: {known})")
         tp = hints[part]
     if dataclasses.is_dataclass(tp) or typing.get_origin(tp) is dict or tp is dict:
-        raise GridError(f"parameter {name!r} is a table: name one of its fields")
+        raise GridError(f"--param: parameter {name!r} is a table: name one of its fields")
     return tp
 
 
@@ -151,7 +152,8 @@ def build_cases(mode: str, base: Scenario, delays_ms: list[float], params: dict[
         try:
             sc = with_overrides(base, overrides)
         except ConfigError as exc:
-            raise GridError(f"case {overrides}: {exc}") from None
+            case = ", ".join(f"{k}={v}" for k, v in values.items())
+            raise GridError(f"--param {case}: {exc}" if values else f"--delays-ms {combo[-1]:g}: {exc}") from None
         cases.append(Case(case_id(mode, sc), {"delay_ms": combo[-1], **values}, sc))
     if len({c.case_id for c in cases}) != len(cases):
         raise GridError("two grid points give the same scenario")

@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from hil.cli_errors import UsageError, non_negative_float, positive_float, positive_int
+from hil.cli_errors import UsageError, non_negative_float, positive_float, positive_int, rerun_url, seed
 from hil.config import load_toml, to_toml
 from teleop.plots import errors_vs_delay
 from teleop.progress import Progress, format_duration
@@ -48,7 +48,7 @@ def register(sub: Any) -> None:
                    " field, e.g. slave.reaching.epsilon=0.1,0.2 (repeatable; the grid: every combination)")  # fmt: skip
     p.add_argument("--config", metavar="FILE", help="TOML file with the base scenario")
     p.add_argument("--duration", type=positive_float, metavar="S", help="length of each case in s (20)")
-    p.add_argument("--seed", type=int, help="seed of every random draw (0)")
+    p.add_argument("--seed", type=seed, help="seed of every random draw (0)")
     p.add_argument("--settle", type=non_negative_float, metavar="S",
                    help="excluded from the metrics after the first delayed data (scenario warmup_s, 1)")  # fmt: skip
     p.add_argument("--paper", action="store_true", help="sim: the paper's idealised timing and fast reaching laws")
@@ -57,7 +57,7 @@ def register(sub: Any) -> None:
     p.add_argument("--workers", type=positive_int, default=2, help="sim: worker processes (2)")
     p.add_argument("--keep-traces", action="store_true",
                    help="sim: keep each case's trace.arrows and recording.rrd (hil cases always do)")  # fmt: skip
-    p.add_argument("--rerun-connect", metavar="URL",
+    p.add_argument("--rerun-connect", type=rerun_url, metavar="URL",
                    help="hil: both stations also log live to this Rerun viewer (one recording per case)")  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(run=run)
@@ -185,7 +185,7 @@ def run(args: argparse.Namespace) -> int:
         os.umask(umask)
         tmp.chmod(0o777 & ~umask)  # mkdtemp makes it private; the sweep directory is an ordinary one
     except OSError as exc:
-        raise UsageError(f"cannot create {out}: {exc.strerror}") from None
+        raise UsageError(f"cannot create --out {out}: {exc.strerror}") from None
     return _sweep(args, spec, base, cases, old_rows, src, tmp, out)
 
 

@@ -6,7 +6,6 @@ their CiA 301 function code. Run: python -m hil.can402.decode trace.blf [--limit
 
 from __future__ import annotations
 
-import argparse
 import struct
 import sys
 
@@ -15,6 +14,7 @@ import can
 from hil.can402.client import EMULATED_FORCE_SENSOR, RPDO1, TPDO1, TPDO2_VELOCITY
 from hil.can402.pdo import PdoLayout
 from hil.can402.protocol import EmcyCode, NmtCommand, NmtState, SdoAbortCode, decode_statusword
+from hil.cli_errors import OneLineArgumentParser, positive_int
 
 _LAYOUTS = {
     0x180: ("TPDO1", PdoLayout(TPDO1), ("statusword", "position", "torque")),
@@ -76,10 +76,15 @@ def describe(msg: can.Message) -> str:
     return f"0x{cob:03X} {data.hex()}"
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m hil.can402.decode", description=__doc__.splitlines()[0])
+def build_parser() -> OneLineArgumentParser:
+    parser = OneLineArgumentParser(prog="python -m hil.can402.decode", description=__doc__.splitlines()[0])
     parser.add_argument("log", help="a .asc, .blf, .log, .csv, ... file")
-    parser.add_argument("--limit", type=int, default=None, help="stop after this many frames")
+    parser.add_argument("--limit", type=positive_int, default=None, help="stop after this many frames")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     try:
         reader = can.LogReader(args.log)
