@@ -21,18 +21,25 @@ def _clamp(value: int, limit: int) -> int:
 
 @dataclass(frozen=True)
 class DriveScaling:
-    """Resolution of one axis's process data.
+    """Resolution and limits of one axis's process data.
 
     increments_per_m: encoder resolution (increments per m).
     rated_force_n: 0x6076 rated torque, i.e. the force (N) that 1000 per mille stands for.
     max_torque_permille: 0x6072 max torque, per mille of rated.
     force_resolution_n: one count of the force-sensor analog input (N).
+    position_min_m, position_max_m: 0x607D software position limit (m); None: no limit on that side
+    (both None: 0x607D = 0 / 0, off). max_velocity_mps: 0x6080 max motor speed (m/s); None: the drive's
+    own. Past either limit the drive quick-stops with reaction quick_stop_option (0x605A, 0-8).
     """
 
     increments_per_m: float = 1e6
     rated_force_n: float = 10.0
     max_torque_permille: int = 3000
     force_resolution_n: float = 1e-3
+    position_min_m: float | None = None
+    position_max_m: float | None = None
+    max_velocity_mps: float | None = None
+    quick_stop_option: int = 6
 
     def __post_init__(self) -> None:
         for name in ("increments_per_m", "rated_force_n", "force_resolution_n"):
@@ -40,6 +47,23 @@ class DriveScaling:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
         if not 0 < self.max_torque_permille <= I16_MAX:
             raise ValueError(f"max_torque_permille must be in (0, {I16_MAX}], got {self.max_torque_permille}")
+        low, high = self.position_min_m, self.position_max_m
+        if low is not None and high is not None and not low < high:
+            raise ValueError(f"position_min_m must be < position_max_m, got {low} and {high}")
+        if self.max_velocity_mps is not None and not self.max_velocity_mps > 0:
+            raise ValueError(f"max_velocity_mps must be > 0, got {self.max_velocity_mps}")
+        if not 0 <= self.quick_stop_option <= 8:
+            raise ValueError(f"quick_stop_option must be in 0..8, got {self.quick_stop_option}")
+
+    def position_limit_counts(self) -> tuple[int, int]:
+        """0x607D sub1, sub2 (increments): 0 / 0 when no limit is set, else the I32 range on an open side."""
+        low, high = self.position_min_m, self.position_max_m
+        if low is None and high is None:
+            return 0, 0
+        return (
+            -I32_MAX - 1 if low is None else self.position_counts(low),
+            I32_MAX if high is None else self.position_counts(high),
+        )
 
     # SI -> drive integers
     def position_counts(self, position_m: float) -> int:
@@ -52,8 +76,11 @@ class DriveScaling:
         return _clamp(round(force_n / self.force_resolution_n), I32_MAX)
 
     def torque_permille(self, force_n: float) -> int:
-        """Target torque (0x6071) for an actuator force, saturated at 0x6072."""
-        return _clamp(round(force_n * 1000.0 / self.rated_force_n), self.max_torque_permille)
+        """Target torque (0x6071) for an actuator force, saturated at 0x6072 (before rounding, so that a huge
+        finite force saturates too). A NaN force raises ValueError (DriveClient.send_torque sends 0 N)."""
+        limit = self.max_torque_permille
+        permille = force_n * 1000.0 / self.rated_force_n
+        return round(-limit if permille < -limit else limit if permille > limit else permille)
 
     # drive integers -> SI
     def position_m(self, counts: int) -> float:

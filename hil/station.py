@@ -346,8 +346,13 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
                 "missed_feedback": client.missed_feedback,
                 "stale_frames": client.stale_frames,
                 "faults": client.fault_count,
+                "quick_stops": client.quick_stop_count,
+                "limit_events": client.limit_events,
+                "warning_events": client.warning_events,
+                "nonfinite_torque": client.nonfinite_torque,
                 "emcy": [f"0x{e.code:04X}" for e in client.emcys],
                 "lost": client.drive_lost,
+                "rx_frames": dict(client.rx_counts),
             }
         summary["link"] = {**link.counters(), "peer_lost": link.peer_lost, "peer_appeared": link.peer_appeared}
         # one-way delay of every accepted peer state: receive time minus the sender's send time
@@ -363,11 +368,29 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
             summary["emulated_drive"] = {
                 "malformed_frames": emulated.node.malformed_frames,
                 "ignored_frames": emulated.node.ignored_frames,
+                "frames": dict(emulated.node.frame_counts),
             }
             emulated.close()
         summary["exit_code"] = code
         (opts.out_dir / f"{role.role}_summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
     return code
+
+
+def _report_drive_events(
+    role: str, t_s: float, client: DriveClient, fb: Feedback, before: list[int], after: list[int]
+) -> None:
+    """One stderr line per new drive event: fault, quick stop, limit warning, non-finite torque command."""
+    emcy = f" (EMCY 0x{client.emcys[-1].code:04X})" if client.emcys else ""
+    faults, quick_stops, warnings, nonfinite = (a - b for a, b in zip(after, before, strict=True))
+    if faults:
+        _log(role, f"drive fault at t = {t_s:.3f} s{emcy}: torque is off")
+    if quick_stops:
+        where = f"x = {fb.position_m:.4f} m, v = {fb.velocity_mps:.4f} m/s"
+        _log(role, f"drive quick stop at t = {t_s:.3f} s{emcy} at {where}: the drive brakes, torque commands ignored")
+    elif warnings:
+        _log(role, f"drive limit warning at t = {t_s:.3f} s{emcy} at x = {fb.position_m:.4f} m")
+    if nonfinite:
+        _log(role, f"non-finite torque command at t = {t_s:.3f} s: sent 0 N ({client.nonfinite_torque} so far)")
 
 
 def _run_loop(
@@ -378,7 +401,7 @@ def _run_loop(
     loop_holder: list[CycleLoop],
     stop: threading.Event,
 ) -> dict[str, Any]:
-    columns = [*role.trace_columns, "period_error_us", "wall_time_s"]
+    columns = [*role.trace_columns, "drive_torque_n", "drive_statusword", "period_error_us", "wall_time_s"]
     writer = TraceWriter(opts.out_dir / f"{role.role}_trace.arrows", columns)
     sink: Any = writer
     if opts.rerun_connect or opts.rerun_save:
@@ -390,7 +413,7 @@ def _run_loop(
     trace = TraceQueue(sink)
     period = 1.0 / role.rate_hz
 
-    faults_seen = [client.fault_count]
+    seen = [client.fault_count, client.quick_stop_count, client.warning_events, client.nonfinite_torque]
     drive_lost_at: list[tuple[float, float]] = []  # (station time s, unix time s) of the detection
 
     def cycle(k: int, deadline_ns: int) -> None:
@@ -403,13 +426,13 @@ def _run_loop(
             client.send_torque(0.0)
             loop.stop()
             return
-        if client.fault_count != faults_seen[0]:
-            faults_seen[0] = client.fault_count
-            emcy = f" (EMCY 0x{client.emcys[-1].code:04X})" if client.emcys else ""
-            _log(role.role, f"drive fault at t = {k * period:.3f} s{emcy}: torque is off")
+        counts = [client.fault_count, client.quick_stop_count, client.warning_events, client.nonfinite_torque]
+        if counts != seen:
+            _report_drive_events(role.role, k * period, client, fb, seen, counts)
+            seen[:] = counts
         torque, row = role.cycle(k * period, fb, link, time.monotonic_ns())
         client.send_torque(torque)
-        trace.put((*row, loop.late_ns * 1e-3, time.time()))
+        trace.put((*row, fb.torque_n, float(fb.statusword), loop.late_ns * 1e-3, time.time()))
 
     loop = CycleLoop(cycle, role.rate_hz, duration_s=opts.duration_s, spin_us=opts.spin_us)
     loop_holder.append(loop)

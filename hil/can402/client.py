@@ -11,6 +11,7 @@ bus itself, in the caller's thread: EMCYs and heartbeats are handled while it wa
 
 from __future__ import annotations
 
+import math
 import struct
 import time
 from collections import deque
@@ -34,6 +35,8 @@ from hil.can402.protocol import (
     RPDO_BASES,
     SDO_RX_BASE,
     SDO_TX_BASE,
+    SW_INTERNAL_LIMIT,
+    SW_WARNING,
     SYNC_ID,
     TPDO_BASES,
     NmtCommand,
@@ -52,6 +55,12 @@ TPDO1 = (Field(0x6041, 0, "H"), Field(0x6064, 0, "i"), Field(0x6077, 0, "h"))
 TPDO2_VELOCITY = Field(0x606C, 0, "i")
 EMULATED_FORCE_SENSOR = Field(0x2401, 0, "i")
 
+
+# what became of each frame the client received (DriveClient.rx_counts): every frame is counted once
+RX_OUTCOMES = (
+    "tpdo", "sdo_response", "emcy", "heartbeat",
+    "short_pdo", "short_emcy", "bad_heartbeat", "not_for_us", "not_data_frame",
+)  # fmt: skip
 
 # aborts meaning "this drive has no such object": optional objects are then skipped
 _ABSENT = (SdoAbortCode.NO_OBJECT, SdoAbortCode.NO_SUBINDEX, SdoAbortCode.UNSUPPORTED_ACCESS, SdoAbortCode.READ_ONLY)
@@ -85,6 +94,16 @@ class Feedback:
     statusword: int
     state: State402 | None
     complete: bool
+
+    @property
+    def internal_limit(self) -> bool:
+        """Statusword bit 11: a limit acts (torque clamped, outside 0x607D, above 0x6080)."""
+        return bool(self.statusword & SW_INTERNAL_LIMIT)
+
+    @property
+    def warning(self) -> bool:
+        """Statusword bit 7: outside the software position limit or above the max motor speed."""
+        return bool(self.statusword & SW_WARNING)
 
 
 class DriveClient:
@@ -162,6 +181,11 @@ class DriveClient:
         self.missed_feedback = 0  # cycles whose TPDOs did not all arrive in time
         self.stale_frames = 0  # TPDOs that arrived after their cycle's timeout
         self.fault_count = 0  # entries into fault seen in the statusword
+        self.quick_stop_count = 0  # entries into quick stop active seen in the statusword
+        self.limit_events = 0  # rising edges of statusword bit 11 (internal limit active)
+        self.warning_events = 0  # rising edges of statusword bit 7 (warning)
+        self.nonfinite_torque = 0  # send_torque() calls with a NaN or infinite force (sent as 0 N)
+        self.rx_counts: dict[str, int] = dict.fromkeys(RX_OUTCOMES, 0)
         self.drive_nmt_state: NmtState | None = None
         self.unsupported: list[tuple[int, int]] = []  # optional objects the drive refused in setup()
         self.cycle = 0
@@ -172,6 +196,7 @@ class DriveClient:
         self._controlword = CW_DISABLE_VOLTAGE
         self._torque_permille = 0
         self._last_state: State402 | None = None
+        self._last_statusword = 0
         self._closed = False
         self._rpdo_due = False
         self._late = True  # drain what came before the first cycle
@@ -190,41 +215,65 @@ class DriveClient:
             raise DriveError(f"node {self.node_id}: send failed: {exc}") from exc
 
     def _dispatch(self, msg: can.Message) -> None:
+        outcome = self._take(msg)
+        self.rx_counts[outcome] += 1
+
+    def _take(self, msg: can.Message) -> str:
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
-            return
+            return "not_data_frame"
         cob = msg.arbitration_id
         data = msg.data
         if cob == self._tpdo2_id:
-            if len(data) >= self.tpdo2.size:
-                self._raw2 = self.tpdo2.struct.unpack_from(data)  # type: ignore[assignment]
-                self._got.add(cob)
-        elif cob == self._tpdo1_id:
-            if len(data) >= self.tpdo1.size:
-                self._raw1 = self.tpdo1.struct.unpack_from(data)  # type: ignore[assignment]
-                self._got.add(cob)
-                self._track_state(self._raw1[0])
-        elif cob == SDO_TX_BASE + self.node_id:
+            if len(data) < self.tpdo2.size:
+                return "short_pdo"
+            self._raw2 = self.tpdo2.struct.unpack_from(data)  # type: ignore[assignment]
+            self._got.add(cob)
+            return "tpdo"
+        if cob == self._tpdo1_id:
+            if len(data) < self.tpdo1.size:
+                return "short_pdo"
+            self._raw1 = self.tpdo1.struct.unpack_from(data)  # type: ignore[assignment]
+            self._got.add(cob)
+            self._track_state(self._raw1[0])
+            return "tpdo"
+        if cob == SDO_TX_BASE + self.node_id:
             self._sdo_response = bytes(data).ljust(8, b"\0")
-        elif cob == EMCY_BASE + self.node_id:
-            if len(data) >= 3:
-                code, register = struct.unpack_from("<HB", data)
-                emcy = Emcy(self.node_id, code, register, bytes(data[3:]), time.monotonic())
-                self.emcys.append(emcy)
-                self.emcy_count += 1
-                if self.on_emcy is not None:
-                    self.on_emcy(emcy)
-        elif cob == HEARTBEAT_BASE + self.node_id and len(data) == 1:
+            return "sdo_response"
+        if cob == EMCY_BASE + self.node_id:
+            if len(data) < 3:
+                return "short_emcy"
+            code, register = struct.unpack_from("<HB", data)
+            emcy = Emcy(self.node_id, code, register, bytes(data[3:]), time.monotonic())
+            self.emcys.append(emcy)
+            self.emcy_count += 1
+            if self.on_emcy is not None:
+                self.on_emcy(emcy)
+            return "emcy"
+        if cob == HEARTBEAT_BASE + self.node_id:
+            if len(data) != 1:
+                return "bad_heartbeat"
             self.last_drive_heartbeat_s = time.monotonic()
             try:
                 self.drive_nmt_state = NmtState(data[0] & 0x7F)
             except ValueError:
                 self.drive_nmt_state = None
+                return "bad_heartbeat"
+            return "heartbeat"
+        return "not_for_us"
 
     def _track_state(self, statusword: int) -> None:
         state = decode_statusword(statusword)
         if state == State402.FAULT and self._last_state != State402.FAULT:
             self.fault_count += 1
+        if state == State402.QUICK_STOP_ACTIVE and self._last_state != State402.QUICK_STOP_ACTIVE:
+            self.quick_stop_count += 1
+        rising = statusword & ~self._last_statusword
+        if rising & SW_INTERNAL_LIMIT:
+            self.limit_events += 1
+        if rising & SW_WARNING:
+            self.warning_events += 1
         self._last_state = state
+        self._last_statusword = statusword
 
     def poll(self) -> None:
         """Handle every frame already received (EMCYs, heartbeats), without waiting."""
@@ -300,6 +349,7 @@ class DriveClient:
         w(0x6071, 0, 0, "h")
         w(0x6060, 0, MODE_CST, "b")
         w(0x6072, 0, self.scaling.max_torque_permille, "H")
+        self._set_limits()
         self._optional(0x6007, 0, self.abort_option, "h")
         self._optional(0x1006, 0, round(self.cycle_period_s * 1e6), "I")
         w(0x1017, 0, round(self.drive_heartbeat_s * 1000), "H")
@@ -312,6 +362,21 @@ class DriveClient:
         self.nmt(NmtCommand.START)
         self.enable()
         self.last_drive_heartbeat_s = time.monotonic()  # its producer runs since 0x1017 was written
+
+    def _set_limits(self) -> None:
+        """0x607D software position limit, 0x6080 max motor speed, 0x605A quick stop option from the
+        scaling; a drive without 0x607D or 0x6080 is refused when a limit is asked for."""
+        sc = self.scaling
+        low, high = sc.position_limit_counts()
+        if (low, high) == (0, 0):
+            self._optional(0x607D, 1, 0, "i")
+            self._optional(0x607D, 2, 0, "i")
+        else:
+            self.sdo.write(0x607D, 1, low, "i")
+            self.sdo.write(0x607D, 2, high, "i")
+        if sc.max_velocity_mps is not None:
+            self.sdo.write(0x6080, 0, max(1, sc.velocity_counts(sc.max_velocity_mps)), "I")
+        self._optional(0x605A, 0, sc.quick_stop_option, "h")
 
     @property
     def state(self) -> State402 | None:
@@ -401,7 +466,11 @@ class DriveClient:
 
     def send_torque(self, force_n: float) -> int:
         """Set the actuator force (N) for the next SYNC (RPDO1 goes out right before it in sync());
-        returns the target torque in per mille, as sent."""
+        returns the target torque in per mille, as sent. A NaN or infinite force is sent as 0 N (torque
+        off, the state a drive falls back to) and counted in `nonfinite_torque`."""
+        if not math.isfinite(force_n):
+            self.nonfinite_torque += 1
+            force_n = 0.0
         self._torque_permille = self.scaling.torque_permille(force_n)
         self._rpdo_due = True
         return self._torque_permille

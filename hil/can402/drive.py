@@ -33,6 +33,8 @@ from hil.can402.protocol import (
     SDO_TX_BASE,
     SW_FOLLOWING,
     SW_INTERNAL_LIMIT,
+    SW_TARGET_REACHED,
+    SW_WARNING,
     EmcyCode,
     NmtCommand,
     NmtState,
@@ -56,6 +58,16 @@ TORQUE_ACTUAL = (0x6077, 0)
 FORCE_SENSOR = (0x2401, 0)
 ERROR_CODE = (0x603F, 0)
 ERROR_REGISTER = (0x1001, 0)
+POSITION_LIMIT_MIN = (0x607D, 1)
+POSITION_LIMIT_MAX = (0x607D, 2)
+MAX_MOTOR_SPEED = (0x6080, 0)
+VELOCITY_WINDOW = (0x606D, 0)
+QUICK_STOP_OPTION = (0x605A, 0)
+PROFILE_DECELERATION = (0x6084, 0)
+QUICK_STOP_DECELERATION = (0x6085, 0)
+TORQUE_SLOPE = (0x6087, 0)
+QUICK_STOP_GAIN = (0x2402, 1)
+QUICK_STOP_INTEGRAL_TIME = (0x2402, 2)
 MALFORMED = (0x2100, 1)
 IGNORED = (0x2100, 2)
 SYNCS = (0x2100, 3)
@@ -76,7 +88,9 @@ _RESTRICTED = (
     | set(range(0x701, 0x780))
     | set(range(0x780, 0x800))
 )
-_ERR_GENERIC, _ERR_COMMUNICATION = 0x01, 0x10
+_ERR_GENERIC, _ERR_COMMUNICATION, _ERR_PROFILE = 0x01, 0x10, 0x20
+# what became of each received frame (Cia402Drive.frame_counts): every frame is counted once
+FRAME_OUTCOMES = ("accepted", "malformed", "not_addressed", "own_echo", "wrong_nmt_state")
 TIME_QUANTUM_S = 1e-5  # real-time mode: the world advances in whole multiples of this (s)
 INTERNAL_SOFTWARE_ERROR = 0x6100
 
@@ -100,6 +114,19 @@ class _Tpdo:
     count: int = 0
     last: bytes | None = None
     next_event_s: float = 0.0
+
+
+@dataclass
+class _QuickStop:
+    """The braking of one quick stop: velocity reference (increments/s) ramped to zero at decel_ips2
+    (increments/s^2; inf: at once), the torque last commanded (per mille)."""
+
+    option: int
+    velocity_ref: float
+    decel_ips2: float
+    torque_permille: int
+    integral_permille: float = 0.0
+    stopped: bool = False
 
 
 @dataclass
@@ -147,6 +174,7 @@ class Cia402Drive:
         self._pieces = [(1 << i, (1 << i) * TIME_QUANTUM_S) for i in range(self._substep_ticks.bit_length())]
         self._fault_since_s = 0.0
         self._limited = False
+        self.frame_counts: dict[str, int] = dict.fromkeys(FRAME_OUTCOMES, 0)
         self._power_up()
 
     # ---- time and lifecycle -------------------------------------------------------------------
@@ -162,6 +190,10 @@ class Cia402Drive:
         self.sm = StateMachine()
         self.axis.torque_enabled = False
         self.axis.latch(0)
+        self._outside = 0  # +1 above the 0x607D max, -1 below the min, 0 inside (or limits off)
+        self._overspeed = False  # |velocity| above 0x6080
+        self._quick_stop: _QuickStop | None = None
+        self._last_latch_s: float | None = None
         self._refresh_status()
         self._reset_communication()
 
@@ -218,7 +250,7 @@ class Cia402Drive:
             producer, ms = (entry >> 16) & 0x7F, entry & 0xFFFF
             if producer and ms:
                 self._consumers[producer] = _Consumer(producer, ms / 1000.0)
-        routes: dict[int, Callable[[bytes], None]] = {
+        routes: dict[int, Callable[[bytes], str]] = {
             NMT_ID: self._on_nmt,
             int(v[(0x1005, 0)]) & 0x7FF: self._on_sync,
             SDO_RX_BASE + self.node_id: self._on_sdo,
@@ -256,29 +288,37 @@ class Cia402Drive:
     # ---- frame input --------------------------------------------------------------------------
 
     def handle(self, msg: can.Message) -> None:
-        """Process one received frame."""
+        """Process one received frame; count its outcome in `frame_counts`."""
+        outcome = self._handle(msg)
+        self.frame_counts[outcome] += 1
+        if outcome == "not_addressed":
+            v = self.od.values
+            v[IGNORED] = (int(v[IGNORED]) + 1) & 0xFFFFFFFF
+
+    def _handle(self, msg: can.Message) -> str:
         cob_id = msg.arbitration_id
         if cob_id in self.transmit_ids and not msg.is_extended_id:
-            return  # our own frame echoed back (udp_multicast does this)
+            return "own_echo"  # our own frame echoed back (udp_multicast does this)
         route = None
         if not (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id):
             route = self._routes.get(cob_id)
         if route is None:
-            v = self.od.values
-            v[IGNORED] = (int(v[IGNORED]) + 1) & 0xFFFFFFFF
-            return
-        route(bytes(msg.data))
+            return "not_addressed"
+        return route(bytes(msg.data))
 
     def _transmit(self, cob_id: int, data: bytes) -> None:
         self._send(can.Message(arbitration_id=cob_id, data=data, is_extended_id=False))
 
-    def _on_nmt(self, data: bytes) -> None:
+    def _on_nmt(self, data: bytes) -> str:
         if len(data) != 2:
             self._count_malformed()
-            return
+            return "malformed"
         command, target = data[0], data[1]
         if target not in (0, self.node_id):
-            return
+            return "not_addressed"
+        if command not in tuple(NmtCommand):
+            self._count_malformed()
+            return "malformed"
         for r in self._rpdos:
             if r is not None:
                 r.last_rx_s = None  # deadline monitoring restarts with the next RPDO
@@ -296,33 +336,37 @@ class Cia402Drive:
         elif command == NmtCommand.RESET_COMMUNICATION:
             self._connection_aborted(EmcyCode.COMMUNICATION)
             self._reset_communication()
-        else:
-            self._count_malformed()
+        return "accepted"
 
-    def _on_sdo(self, data: bytes) -> None:
+    def _on_sdo(self, data: bytes) -> str:
         if self.nmt_state == NmtState.STOPPED:
-            return
+            return "wrong_nmt_state"
+        before = self.malformed_frames
         response = self.sdo.handle(data)
         if response is not None:
             self._transmit(SDO_TX_BASE + self.node_id, response)
+        return "malformed" if self.malformed_frames != before else "accepted"
 
-    def _on_heartbeat(self, consumer: _Consumer, data: bytes) -> None:
+    def _on_heartbeat(self, consumer: _Consumer, data: bytes) -> str:
         if len(data) != 1:
             self._count_malformed()
-            return
+            return "malformed"
         consumer.last_rx_s = self.now()
+        return "accepted"
 
-    def _on_rpdo(self, rpdo: _Rpdo, data: bytes) -> None:
+    def _on_rpdo(self, rpdo: _Rpdo, data: bytes) -> str:
         if self.nmt_state != NmtState.OPERATIONAL:
-            return
+            return "wrong_nmt_state"
         size = rpdo.layout.size
         if len(data) < size:
             self._count_malformed()
             self._emcy(EmcyCode.PDO_LENGTH)
-            return
+            return "malformed"
+        outcome = "accepted"
         if len(data) > size:  # CiA 301: use the first bytes, signal the excess
             self._count_malformed()
             self._emcy(EmcyCode.PDO_LENGTH_EXCEEDED)
+            outcome = "malformed"
         values = rpdo.layout.struct.unpack_from(data)
         rpdo.last_rx_s = self.now()
         if rpdo.synchronous:
@@ -330,6 +374,7 @@ class Cia402Drive:
         else:
             self._apply_rpdo(rpdo.layout, values)
             self._after_state_change()
+        return outcome
 
     def _apply_rpdo(self, layout: pdo.PdoLayout, values: tuple[int, ...]) -> None:
         for key, value in zip(layout.keys, values, strict=True):
@@ -338,10 +383,10 @@ class Cia402Drive:
             except SdoAbort:
                 self._count_malformed()  # e.g. an unsupported mode mapped into an RPDO
 
-    def _on_sync(self, data: bytes) -> None:
+    def _on_sync(self, data: bytes) -> str:
         if len(data) > 1:
             self._count_malformed()
-            return
+            return "malformed"
         v = self.od.values
         v[SYNCS] = (int(v[SYNCS]) + 1) & 0xFFFFFFFF
         if self.deterministic and self._seen_sync:
@@ -356,13 +401,14 @@ class Cia402Drive:
         v[VELOCITY] = fb.velocity_counts
         v[TORQUE_ACTUAL] = fb.torque_permille
         v[FORCE_SENSOR] = fb.force_counts
+        self._check_limits(fb.position_counts, fb.velocity_counts)
         operational = self.nmt_state == NmtState.OPERATIONAL
         if operational:
             for r in self._rpdos:
                 if r is not None and r.pending is not None:
                     self._apply_rpdo(r.layout, r.pending)
                     r.pending = None
-        self._latch()
+        self._latch(now, fb.velocity_counts)
         if operational:
             for t in self._tpdos:
                 if t is None:
@@ -376,6 +422,7 @@ class Cia402Drive:
                     payload = self._pack(t)
                     if payload != t.last:
                         self._send_tpdo(t, payload)
+        return "accepted"
 
     # ---- torque, physics, state ---------------------------------------------------------------
 
@@ -409,19 +456,97 @@ class Cia402Drive:
                 advance(piece_s)
 
     def _torque_allowed(self) -> bool:
-        return self.sm.state == State402.OPERATION_ENABLED and self.od.values[MODE] == MODE_CST
+        """Torque on: following the target in operation enabled, braking in quick stop active (CST)."""
+        return self.sm.state in (State402.OPERATION_ENABLED, State402.QUICK_STOP_ACTIVE) and (
+            self.od.values[MODE] == MODE_CST
+        )
 
-    def _latch(self) -> None:
-        """Latch the target torque (0x6071) at SYNC, limited by 0x6072; zero unless enabled in CST."""
+    def _latch(self, now: float, velocity_counts: int) -> None:
+        """Latch the torque at SYNC: in operation enabled the target (0x6071) limited by 0x6072, and zero
+        when it pushes further out of the 0x607D range; in quick stop active the braking torque; else zero."""
         v = self.od.values
-        target = int(v[TARGET_TORQUE])
+        dt = self.nominal_period_s if self._last_latch_s is None or self.deterministic else now - self._last_latch_s
+        self._last_latch_s = now
         limit = min(int(v[MAX_TORQUE]), self.axis.scaling.max_torque_permille)
-        clamped = max(-limit, min(limit, target))
         enabled = self._torque_allowed()
-        self._limited = enabled and clamped != target
+        torque = 0
+        self._limited = False
+        if self.sm.state != State402.QUICK_STOP_ACTIVE:
+            self._quick_stop = None
+            target = int(v[TARGET_TORQUE])
+            torque = max(-limit, min(limit, target))
+            if self._outside * torque > 0:
+                torque = 0  # outside the software limit: only torque back into the range acts
+            self._limited = enabled and torque != target
+        elif enabled:
+            torque = self._braking_torque(dt, velocity_counts, limit)
         self.axis.torque_enabled = enabled
-        self.axis.latch(clamped if enabled else 0)
+        self.axis.latch(torque if enabled else 0)
+        if self.sm.state == State402.QUICK_STOP_ACTIVE and self._quick_stop is not None and self._quick_stop.stopped:
+            self.sm.quick_stop_done(self._quick_stop.option)  # 0x605A 1-4: on to switch on disabled
+            self._after_state_change()
         self._refresh_status()
+
+    def _braking_torque(self, dt: float, velocity_counts: int, limit: int) -> int:
+        """Quick stop (0x605A): a PI velocity loop (0x2402) follows a reference ramped to zero with the
+        profile deceleration 0x6084 (options 1, 5) or the quick stop deceleration 0x6085 (2, 6), or set to
+        zero at once (3, 4, 7, 8: at the torque limit), and then holds standstill; the torque moves by at
+        most 0x6087 per second (no torque step on entry)."""
+        v = self.od.values
+        qs = self._quick_stop
+        if qs is None:  # entering quick stop: start from the velocity and the torque acting now
+            option = int(v[QUICK_STOP_OPTION])
+            decel = {1: PROFILE_DECELERATION, 5: PROFILE_DECELERATION, 2: QUICK_STOP_DECELERATION,
+                     6: QUICK_STOP_DECELERATION}.get(option)  # fmt: skip
+            qs = _QuickStop(
+                option,
+                float(velocity_counts),
+                float(v[decel]) if decel is not None else float("inf"),
+                self.axis.torque_permille if self.axis.torque_enabled else 0,
+            )
+            self._quick_stop = qs
+        step = qs.decel_ips2 * dt
+        qs.velocity_ref = 0.0 if abs(qs.velocity_ref) <= step else qs.velocity_ref - step * (qs.velocity_ref > 0 or -1)
+        gain_permille = int(v[QUICK_STOP_GAIN]) / int(v[(0x6076, 0)]) * 1000.0 / self.axis.scaling.increments_per_m
+        error = qs.velocity_ref - velocity_counts
+        integral = qs.integral_permille + gain_permille * error * dt / (int(v[QUICK_STOP_INTEGRAL_TIME]) * 1e-3)
+        wanted = gain_permille * error + integral
+        slope = int(v[TORQUE_SLOPE]) * dt
+        bounded = max(-limit, qs.torque_permille - slope, min(limit, qs.torque_permille + slope, wanted))
+        if bounded == wanted:  # integrate only while unsaturated (no windup)
+            qs.integral_permille = integral
+        qs.torque_permille = round(bounded)
+        qs.stopped = qs.velocity_ref == 0.0 and abs(velocity_counts) <= int(v[VELOCITY_WINDOW])
+        return qs.torque_permille
+
+    def _check_limits(self, position_counts: int, velocity_counts: int) -> None:
+        """At SYNC: crossing out of the 0x607D range or above 0x6080 gives an EMCY and, in operation
+        enabled, a quick stop; coming back clears the error register's profile bit (EMCY 0x0000)."""
+        v = self.od.values
+        low, high = int(v[POSITION_LIMIT_MIN]), int(v[POSITION_LIMIT_MAX])
+        outside = 0
+        if low or high:  # 0 / 0: no software position limit (CiA 402)
+            outside = 1 if position_counts > high else -1 if position_counts < low else 0
+        overspeed = abs(velocity_counts) > int(v[MAX_MOTOR_SPEED])
+        was_limited = bool(self._outside) or self._overspeed
+        if outside and not self._outside:
+            self._limit_reached(EmcyCode.POSITION_LIMIT)
+        if overspeed and not self._overspeed:
+            self._limit_reached(EmcyCode.VELOCITY_LIMIT)
+        self._outside, self._overspeed = outside, overspeed
+        if was_limited and not (outside or overspeed):
+            register = int(v[ERROR_REGISTER]) & ~_ERR_PROFILE
+            v[ERROR_REGISTER] = 0 if register == _ERR_GENERIC else register
+            if v[ERROR_REGISTER] == 0:
+                self._emcy(EmcyCode.NO_ERROR)
+
+    def _limit_reached(self, code: int) -> None:
+        v = self.od.values
+        v[ERROR_REGISTER] = int(v[ERROR_REGISTER]) | _ERR_GENERIC | _ERR_PROFILE
+        self._emcy(code)
+        if self.sm.state == State402.OPERATION_ENABLED:
+            self.sm.quick_stop(int(v[QUICK_STOP_OPTION]))
+            self._after_state_change()
 
     def _after_state_change(self) -> None:
         """Outside SYNC: torque off at once if no longer allowed (torque on waits for SYNC)."""
@@ -433,10 +558,15 @@ class Cia402Drive:
 
     def _refresh_status(self) -> None:
         v = self.od.values
+        limit = bool(self._outside) or self._overspeed
+        qs = self._quick_stop
+        following = self.axis.torque_enabled and self.sm.state == State402.OPERATION_ENABLED
         v[STATUSWORD] = (
             self.sm.statusword_bits
-            | (SW_INTERNAL_LIMIT if self._limited else 0)
-            | (SW_FOLLOWING if self.axis.torque_enabled else 0)
+            | (SW_WARNING if limit else 0)
+            | (SW_INTERNAL_LIMIT if self._limited or limit else 0)
+            | (SW_TARGET_REACHED if qs is not None and qs.stopped else 0)
+            | (SW_FOLLOWING if following else 0)
         )
         v[MODE_DISPLAY] = v[MODE]
 

@@ -37,6 +37,8 @@ class NmtState(IntEnum):
 
 class EmcyCode(IntEnum):
     NO_ERROR = 0x0000
+    VELOCITY_LIMIT = 0x8400  # CiA 301/402 "velocity speed controller": 0x6080 max motor speed exceeded
+    POSITION_LIMIT = 0x8612  # CiA 402 "reference limit": outside the 0x607D software position limit
     COMMUNICATION = 0x8100
     HEARTBEAT_LOSS = 0x8130
     PDO_LENGTH = 0x8210
@@ -111,6 +113,8 @@ CW_SWITCH_ON = 0x07
 CW_ENABLE_OPERATION = 0x0F
 CW_FAULT_RESET = 0x80
 
+SW_WARNING = 0x0080
+SW_TARGET_REACHED = 0x0400  # quick stop active: the drive has stopped
 SW_INTERNAL_LIMIT = 0x0800
 SW_FOLLOWING = 0x1000  # CST: the drive follows the target torque
 SW_REMOTE = 0x0200

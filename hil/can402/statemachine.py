@@ -20,7 +20,8 @@ _STATUS_BITS = {
     S.FAULT: 0x08,
 }
 
-# quick stop option codes (0x605A) that leave the drive in quick stop active
+# quick stop option codes (0x605A) that leave the drive in quick stop active once stopped; 0 (disable
+# drive function) goes to switch on disabled at once, 1-4 once the drive has stopped
 _STAY_IN_QUICK_STOP = (5, 6, 7, 8)
 
 
@@ -56,6 +57,7 @@ class StateMachine:
     def controlword(self, value: int, quick_stop_option: int = 6) -> None:
         """Apply a controlword (0x6040)."""
         rising_reset = bool(value & 0x80) and not self._last_controlword & 0x80
+        previous = _command(self._last_controlword)
         self._last_controlword = value
         st = self.state
         if st == S.FAULT:
@@ -94,15 +96,23 @@ class StateMachine:
         elif st == S.QUICK_STOP_ACTIVE:
             if cmd == "disable_voltage":
                 self._go(S.SWITCH_ON_DISABLED, 12)
-            elif cmd == "enable_operation" and quick_stop_option in _STAY_IN_QUICK_STOP:
+            elif cmd == "enable_operation" and previous != cmd and quick_stop_option in _STAY_IN_QUICK_STOP:
+                # only a new enable operation command: a controlword that stayed at enable operation while
+                # the drive quick-stopped itself (limit, 0x6007) does not end the quick stop
                 self._go(S.OPERATION_ENABLED, 16)
 
     def quick_stop(self, quick_stop_option: int) -> None:
-        """Transition 11 from operation enabled; with a 0x605A that does not stay, 12 follows at once."""
+        """Transition 11 from operation enabled; with 0x605A = 0 (disable drive function) 12 follows at once,
+        with 1-4 when the drive reports the stop (`quick_stop_done`)."""
         if self.state != S.OPERATION_ENABLED:
             return
         self._go(S.QUICK_STOP_ACTIVE, 11)
-        if quick_stop_option not in _STAY_IN_QUICK_STOP:
+        if quick_stop_option == 0:
+            self._go(S.SWITCH_ON_DISABLED, 12)
+
+    def quick_stop_done(self, quick_stop_option: int) -> None:
+        """The quick stop has brought the drive to a stop: transition 12 unless 0x605A says stay (5-8)."""
+        if self.state == S.QUICK_STOP_ACTIVE and quick_stop_option not in _STAY_IN_QUICK_STOP:
             self._go(S.SWITCH_ON_DISABLED, 12)
 
     def disable_voltage(self) -> None:

@@ -21,3 +21,21 @@ def test_validation():
         DriveScaling(rated_force_n=0.0)
     with pytest.raises(ValueError, match="max_torque_permille"):
         DriveScaling(max_torque_permille=40000)
+    with pytest.raises(ValueError, match="position_min_m must be < position_max_m"):
+        DriveScaling(position_min_m=0.1, position_max_m=0.1)
+    with pytest.raises(ValueError, match="max_velocity_mps"):
+        DriveScaling(max_velocity_mps=0.0)
+    with pytest.raises(ValueError, match="quick_stop_option"):
+        DriveScaling(quick_stop_option=9)
+
+
+def test_huge_finite_force_saturates():
+    s = DriveScaling(rated_force_n=10.0, max_torque_permille=3000)
+    assert s.torque_permille(1e306) == 3000 and s.torque_permille(-1e306) == -3000
+
+
+def test_position_limit_counts():
+    assert DriveScaling().position_limit_counts() == (0, 0)  # 0x607D off
+    assert DriveScaling(position_min_m=-0.01, position_max_m=0.02).position_limit_counts() == (-10_000, 20_000)
+    assert DriveScaling(position_max_m=0.02).position_limit_counts() == (-(2**31), 20_000)
+    assert DriveScaling(position_min_m=-0.5).position_limit_counts() == (-500_000, 2**31 - 1)

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from hil.can402.protocol import EmcyCode, State402
+from hil.can402.protocol import SW_FOLLOWING, EmcyCode, State402
 
 
 def _client(rig, **kwargs):
@@ -81,8 +81,10 @@ def test_abort_connection_option(rig, option: int, state: State402) -> None:
     fbs = _run(c, 40, torque_n=None)
     assert [e.code for e in c.emcys] == [EmcyCode.RPDO_TIMEOUT]
     assert fbs[-1].state == state and c.fault_count == 0
-    if state != State402.OPERATION_ENABLED:
+    if state == State402.SWITCH_ON_DISABLED:
         assert fbs[-1].torque_n == 0.0
+    if state == State402.QUICK_STOP_ACTIVE:  # braking (0x605A = 6), no longer following the target
+        assert not fbs[-1].statusword & SW_FOLLOWING
         c.enable()
         assert _run(c, 5)[-1].state == State402.OPERATION_ENABLED
 

@@ -73,11 +73,34 @@ def test_pure_fault_transitions_and_reset_edge() -> None:
 
 
 def test_pure_quick_stop_option_leaving_quick_stop() -> None:
+    """0x605A = 0 (disable drive function): 12 follows 11 at once; 1-4: 12 when the drive has stopped."""
     sm = StateMachine()
     for cw in (CW_SHUTDOWN, CW_ENABLE_OPERATION):
-        sm.controlword(cw, quick_stop_option=2)
-    sm.controlword(CW_QUICK_STOP, quick_stop_option=2)
+        sm.controlword(cw, quick_stop_option=0)
+    sm.controlword(CW_QUICK_STOP, quick_stop_option=0)
     assert sm.state == S.SWITCH_ON_DISABLED and sm.transitions[-2:] == [11, 12]
+    sm = StateMachine()
+    for cw in (CW_SHUTDOWN, CW_ENABLE_OPERATION, CW_QUICK_STOP):
+        sm.controlword(cw, quick_stop_option=2)
+    assert sm.state == S.QUICK_STOP_ACTIVE
+    sm.controlword(CW_ENABLE_OPERATION, quick_stop_option=2)  # 1-4 do not return to operation enabled
+    assert sm.state == S.QUICK_STOP_ACTIVE
+    sm.quick_stop_done(2)
+    assert sm.state == S.SWITCH_ON_DISABLED and sm.transitions[-2:] == [11, 12]
+
+
+def test_pure_internal_quick_stop_needs_a_new_enable_operation() -> None:
+    """A quick stop the drive started itself (limit, 0x6007) is not ended by a controlword that stays at
+    enable operation; a new enable operation command (after another command) ends it (16)."""
+    sm = StateMachine()
+    for cw in (CW_SHUTDOWN, CW_ENABLE_OPERATION):
+        sm.controlword(cw)
+    sm.quick_stop(6)
+    sm.controlword(CW_ENABLE_OPERATION)
+    assert sm.state == S.QUICK_STOP_ACTIVE
+    sm.controlword(CW_QUICK_STOP)
+    sm.controlword(CW_ENABLE_OPERATION)
+    assert sm.state == S.OPERATION_ENABLED and sm.transitions[-1] == 16
 
 
 def test_pure_commands_not_allowed_leave_state() -> None:
