@@ -44,9 +44,9 @@ def test_slave_drive_quick_stops_at_its_position_limit_and_the_station_reports_i
     assert tr["x_s"][k] > LIMIT_M >= tr["x_s"][k - 1]
     # the drive's torque after the trip slews at 0x6087 (1 N per ms here): per ms of the time between rows
     # (station time, or wall time when a cycle ran late: the drive brakes in real time). A row's torque
-    # actual is the one latched at the SYNC before, so the step between rows i and i+1 took the time
-    # between rows i-1 and i.
-    torque, t, wall = tr["drive_torque_n"][k - 1 :], tr["t"][k - 2 :], tr["wall_time_s"][k - 2 :]
+    # actual is the one latched at the SYNC before (row k: still the station's command), so the step
+    # between rows i and i+1 took the time between rows i-1 and i.
+    torque, t, wall = tr["drive_torque_n"][k:], tr["t"][k - 1 :], tr["wall_time_s"][k - 1 :]
     elapsed_ms = np.maximum(np.maximum(np.diff(t), np.diff(wall)) * 1e3, 1.0)[:-1]
     per_ms = np.abs(np.diff(torque)) / elapsed_ms
     assert per_ms.max() < 3.0, f"torque step of {per_ms.max():.2f} N per ms after the trip"
