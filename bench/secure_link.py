@@ -1,0 +1,166 @@
+"""What securing the link costs: session open time and one-way latency of plain TCP, TLS, mutual TLS, mutual
+TLS with access control, and user/password, between two processes on loopback. Prints JSON.
+
+Per mode: --opens times, a listening process (the slave's side) is up and a connecting session (the master's)
+is opened; open_ms is from calling zenoh.open until the link exists (`info.peers_zid()` non-empty). Then the
+master publishes --samples master states (72 B, express, REAL_TIME, as hil.link does) at --rate; the listener
+takes each one's one-way delay (its wall clock minus the send_time_ns in the payload, same host).
+Certificates are made by scripts/make_certs.sh into a temporary directory.
+
+Usage: .venv/bin/python bench/secure_link.py [--samples 5000] [--rate 1000] [--opens 5] [--modes tcp,tls,...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from hil import wire
+from hil.link_security import LinkSecurity
+from hil.wire import MasterState
+from hil.zenoh_session import open_session
+
+ROOT = Path(__file__).resolve().parents[1]
+PREFIX = "bench/secure"
+MODES = ("tcp", "tls", "mtls", "mtls_acl", "usrpwd", "usrpwd_acl")
+
+
+def security(mode: str, role: str, certs: Path) -> LinkSecurity:
+    """The link security of `role` in `mode` (the listener is the slave)."""
+    ca, cert, key = str(certs / "ca.pem"), str(certs / f"{role}.pem"), str(certs / f"{role}.key")
+    peer_cn = f"teleop-{'slave' if role == 'master' else 'master'}"
+    if mode == "tls":
+        return LinkSecurity(tls_ca=ca, tls_cert=cert, tls_key=key)
+    if mode in ("mtls", "mtls_acl"):
+        return LinkSecurity(ca, cert, key, mtls=True, peer_cn=peer_cn if mode == "mtls_acl" else None)
+    if mode.startswith("usrpwd"):
+        if role == "slave":
+            return LinkSecurity(
+                user_dictionary=str(certs / "users.txt"), peer_user="teleop-master" if mode == "usrpwd_acl" else None
+            )
+        return LinkSecurity(user="teleop-master", password="bench-pass")
+    return LinkSecurity()
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def serve(args: argparse.Namespace) -> None:
+    """The listening side: count and time the master states until --samples arrived or the input closes."""
+    certs = Path(args.certs)
+    session = open_session(
+        listen=[args.endpoint], security=security(args.serve, "slave", certs), role="slave", prefix=PREFIX
+    )
+    delays: list[float] = []
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        now = time.time_ns()
+        delays.append((now - wire.send_time_ns(sample.payload.to_bytes())) * 1e-6)
+
+    sub = session.declare_subscriber(wire.state_key(PREFIX, "master"), on_sample)
+    print("ready", flush=True)
+    sys.stdin.readline()  # the bench writes a line when it has finished publishing
+    time.sleep(0.3)
+    sub.undeclare()
+    session.close()
+    print(json.dumps(delays), flush=True)
+
+
+def measure(mode: str, certs: Path, args: argparse.Namespace) -> dict[str, object]:
+    opens: list[float] = []
+    result: dict[str, object] = {}
+    for i in range(args.opens):
+        ep = f"{'tls' if 'tls' in mode else 'tcp'}/127.0.0.1:{free_port()}"
+        child = subprocess.Popen(
+            [sys.executable, __file__, "--serve", mode, "--endpoint", ep, "--certs", str(certs)],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        assert child.stdout is not None and child.stdin is not None
+        if child.stdout.readline().strip() != "ready":
+            raise SystemExit(f"secure_link: the {mode} listener did not start")
+        t0 = time.perf_counter()
+        session = open_session(connect=[ep], security=security(mode, "master", certs), role="master", prefix=PREFIX)
+        while not list(session.info.peers_zid()):
+            if time.perf_counter() - t0 > 20:
+                raise SystemExit(f"secure_link: no {mode} link after 20 s")
+            time.sleep(0.0005)
+        opens.append((time.perf_counter() - t0) * 1e3)
+        if i == args.opens - 1:
+            publish(session, args)
+        session.close()
+        child.stdin.write("done\n")
+        child.stdin.flush()
+        out, _ = child.communicate(timeout=60)
+        if i == args.opens - 1:
+            delays = np.array(json.loads(out.strip().splitlines()[-1]))
+            result["received"] = int(delays.size)
+            result["one_way_ms"] = summary(delays)
+    result["open_ms"] = summary(np.array(opens))
+    return result
+
+
+def publish(session: zenoh.Session, args: argparse.Namespace) -> None:
+    """--samples master states at --rate, once the listener's subscriber is matched."""
+    pub = session.declare_publisher(
+        wire.state_key(PREFIX, "master"), express=True, priority=zenoh.Priority.REAL_TIME,
+        congestion_control=zenoh.CongestionControl.DROP,
+    )  # fmt: skip
+    deadline = time.monotonic() + 10
+    while not pub.matching_status.matching and time.monotonic() < deadline:
+        time.sleep(0.001)
+    period = 1.0 / args.rate
+    next_t = time.perf_counter()
+    for k in range(1, args.samples + 1):
+        pub.put(wire.encode(MasterState(k * period, 0, 0, 0, 0, 0), boot_id=7, seq=k, send_time_ns=time.time_ns()))
+        next_t += period
+        while (left := next_t - time.perf_counter()) > 0:
+            time.sleep(left if left > 2e-4 else 0)
+    pub.undeclare()
+
+
+def summary(v: np.ndarray) -> dict[str, float]:
+    if v.size == 0:
+        return {}
+    return {
+        "p50": round(float(np.percentile(v, 50)), 4), "p99": round(float(np.percentile(v, 99)), 4),
+        "max": round(float(v.max()), 4), "count": int(v.size),
+    }  # fmt: skip
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--samples", type=int, default=5000)
+    p.add_argument("--rate", type=float, default=1000.0)
+    p.add_argument("--opens", type=int, default=5, help="session opens per mode (the last one carries the samples)")
+    p.add_argument("--modes", default=",".join(MODES))
+    p.add_argument("--serve", choices=MODES, help=argparse.SUPPRESS)
+    p.add_argument("--endpoint", help=argparse.SUPPRESS)
+    p.add_argument("--certs", help=argparse.SUPPRESS)
+    args = p.parse_args()
+    if args.serve:
+        serve(args)
+        return
+    with tempfile.TemporaryDirectory() as tmp:
+        certs = Path(tmp)
+        subprocess.run([str(ROOT / "scripts" / "make_certs.sh"), tmp], check=True, capture_output=True)
+        (certs / "users.txt").write_text("teleop-master:bench-pass\n")
+        out: dict[str, object] = {"samples": args.samples, "rate_hz": args.rate, "payload_bytes": 72}
+        for mode in args.modes.split(","):
+            out[mode] = measure(mode, certs, args)
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
