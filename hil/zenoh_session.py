@@ -72,8 +72,9 @@ def make_config(
     else:
         config = zenoh.Config()
         config.insert_json5("mode", json.dumps(mode))
-        config.insert_json5("scouting/multicast/enabled", "false")
-        config.insert_json5("scouting/gossip/enabled", "false")
+    for key in ("scouting/multicast/enabled", "scouting/gossip/enabled"):
+        if config.get_json(key) == "null":  # not set by the file: zenoh's default would be on
+            config.insert_json5(key, "false")
     for e in (*listen, *connect):
         check_endpoint(e)
     if listen:

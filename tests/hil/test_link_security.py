@@ -297,3 +297,4 @@ def test_example_configs_link_the_stations_and_keep_intruders_out(
     assert slave.state_inbox.peer_restarts == 0 and slave.peer_appeared == 1
     if intruder is not None:
         assert at_slave.other == 0
+
