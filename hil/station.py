@@ -9,8 +9,8 @@ to zero, disables the drive, closes the link and the session and flushes the tra
 
 Start-up and exit codes: 0 after a normal run; 2 for bad options; 3 when the peer was not seen
 within --peer-timeout; 4 when the drive could not be enabled; 5 when the drive was lost while
-running (no heartbeat for DRIVE_LOST_HEARTBEATS of its periods: the station sends zero torque and
-disable voltage, stops its loop and exits, so its peer sees it gone).
+running (no heartbeat for DRIVE_LOST_HEARTBEATS of its periods and no answer to the last 10 SYNCs:
+the station sends zero torque and disable voltage, stops its loop and exits, so its peer sees it gone).
 """
 
 from __future__ import annotations
@@ -414,13 +414,13 @@ def _run_loop(
     period = 1.0 / role.rate_hz
 
     seen = [client.fault_count, client.quick_stop_count, client.warning_events, client.nonfinite_torque]
-    drive_lost_at: list[tuple[float, float]] = []  # (station time s, unix time s) of the detection
+    drive_lost_at: list[tuple[float, float, float, float]] = []  # detection: t (s), unix (s), silent, late (ms)
 
     def cycle(k: int, deadline_ns: int) -> None:
         fb = client.sync()
         if client.drive_lost:
             silent_ms = (time.monotonic() - (client.last_drive_heartbeat_s or 0.0)) * 1e3
-            drive_lost_at.append((k * period, time.time()))
+            drive_lost_at.append((k * period, time.time(), silent_ms, loop.late_ns * 1e-6))
             _log(role.role, f"drive lost at t = {k * period:.3f} s: no heartbeat from node {opts.node_id} for "
                             f"{silent_ms:.0f} ms; torque zero, stopping (exit code {EXIT_DRIVE_LOST})")
             client.send_torque(0.0)
@@ -448,6 +448,7 @@ def _run_loop(
         "loop": stats,
         "trace_rows": writer.rows_written,
         "trace_dropped": trace.dropped,
-        **({"drive_lost_t_s": drive_lost_at[0][0], "drive_lost_unix_s": drive_lost_at[0][1]} if drive_lost_at else {}),
+        **(dict(zip(("drive_lost_t_s", "drive_lost_unix_s", "drive_silent_ms", "drive_lost_cycle_late_ms"),
+                    drive_lost_at[0], strict=True)) if drive_lost_at else {}),
         **role.summary(),
     }

@@ -39,6 +39,8 @@ class SlaveRole:
         self.controller = SlaveController(config.slave)
         self.hold = SafeHold(config.safe_hold, 1.0 / config.rate_hz)
         self.watchdog_ns = int(config.safe_hold.watchdog_s * 1e9)
+        # the drive saturates its target torque here (0x6072); the hold blends from what it applies
+        self.max_force_n = config.slave_drive.rated_force_n * config.slave_drive.max_torque_permille / 1000.0
         self.first_data_t_s: float | None = None
 
     def make_axis(self) -> ServoAxis:
@@ -66,7 +68,8 @@ class SlaveRole:
         x_s, v_s, f_e = fb.position_m, fb.velocity_mps, fb.force_n
         cmd = self.controller.step(x_s, v_s, f_e, x_m, v_m, f_h)
         was_holding = self.hold.holding
-        u = self.hold.torque(t_s, cmd.u_n, v_s, fresh)
+        u_ctrl = min(self.max_force_n, max(-self.max_force_n, cmd.u_n))
+        u = self.hold.torque(t_s, u_ctrl, v_s, fresh)
         if self.hold.holding != was_holding and self.first_data_t_s is not None:
             state = "safe hold (master data missing)" if self.hold.holding else "tracking (master data back)"
             sys.stderr.write(f"slave-station: {state} at t = {t_s:.3f} s\n")

@@ -54,6 +54,7 @@ RPDO1 = (Field(0x6040, 0, "H"), Field(0x6071, 0, "h"))
 TPDO1 = (Field(0x6041, 0, "H"), Field(0x6064, 0, "i"), Field(0x6077, 0, "h"))
 TPDO2_VELOCITY = Field(0x606C, 0, "i")
 EMULATED_FORCE_SENSOR = Field(0x2401, 0, "i")
+DRIVE_LOST_MISSED_CYCLES = 10  # with the heartbeat silent: SYNCs in a row the drive did not answer
 
 
 # what became of each frame the client received (DriveClient.rx_counts): every frame is counted once
@@ -121,7 +122,9 @@ class DriveClient:
     produce_heartbeat False silences this client's heartbeat (to rehearse a lost station).
     drive_lost_after_s: heartbeat consumer on the drive (None: off): once a heartbeat of the drive
     has been received, sync() sets `drive_lost` (latched) when none came for this long (s, wall
-    clock); the caller then stops commanding it (see shutdown()).
+    clock) and the drive has not answered the last DRIVE_LOST_MISSED_CYCLES SYNCs either (a stall of
+    the caller's own process, which delays both clocks' evidence, is not a lost drive); the caller
+    then stops commanding it (see shutdown()).
     """
 
     def __init__(
@@ -179,6 +182,7 @@ class DriveClient:
         self.emcys: deque[Emcy] = deque(maxlen=1000)
         self.emcy_count = 0
         self.missed_feedback = 0  # cycles whose TPDOs did not all arrive in time
+        self.missed_in_row = 0  # consecutive such cycles, up to now
         self.stale_frames = 0  # TPDOs that arrived after their cycle's timeout
         self.fault_count = 0  # entries into fault seen in the statusword
         self.quick_stop_count = 0  # entries into quick stop active seen in the statusword
@@ -432,13 +436,17 @@ class DriveClient:
                 break
         complete = len(got) == 2
         self._late = not complete
-        if not complete:
+        if complete:
+            self.missed_in_row = 0
+        else:
             self.missed_feedback += 1
-        if (
-            self.drive_lost_after_s is not None and self.last_drive_heartbeat_s is not None
-            and time.monotonic() - self.last_drive_heartbeat_s > self.drive_lost_after_s
-        ):
-            self.drive_lost = True
+            self.missed_in_row += 1
+            if (
+                self.drive_lost_after_s is not None and self.last_drive_heartbeat_s is not None
+                and self.missed_in_row >= DRIVE_LOST_MISSED_CYCLES
+                and time.monotonic() - self.last_drive_heartbeat_s > self.drive_lost_after_s
+            ):
+                self.drive_lost = True
         sc = self.scaling
         statusword, position, torque = self._raw1
         velocity, force = self._raw2

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import struct
 import time
 
@@ -138,3 +139,49 @@ def test_bad_options_are_one_line_and_exit_2(launcher, tmp_path, args, match):
     assert p.wait(30) == 2
     out = launcher.log("bad").strip().splitlines()
     assert len(out) == 1 and match in out[0], out
+
+
+def test_a_one_second_outage_is_held_and_left_without_a_torque_step(launcher, tmp_path):
+    """netem takes the link down for 1 s (`netem set --outage-s 1` through its control queryable):
+    every cycle with a stale master state holds, the slave is fully held during the gap, tracks again
+    after it, its torque moves at most 1 N per 1 ms cycle in and out of the hold, and no drive faults."""
+    from netem.control import request
+
+    slave_port, proxy_port, control_port = launcher.free_port(), launcher.free_port(), launcher.free_port()
+    common = ["--prefix", f"test/{slave_port}", "--expected-delay-ms", "50"]
+    launcher.start(
+        "netem", "netem", "proxy", "--listen", f"tcp/127.0.0.1:{proxy_port}", "--upstream",
+        f"tcp/127.0.0.1:{slave_port}", "--delay-ms", "50", "--control", f"tcp/127.0.0.1:{control_port}",
+        "--ready-file", str(tmp_path / "netem.ready"),
+    )  # fmt: skip
+    wait_for(tmp_path / "netem.ready")
+    slave = launcher.start(
+        "slave", "slave_station", "--listen", f"tcp/127.0.0.1:{slave_port}", "--out", str(tmp_path / "s"), *common
+    )
+    master = launcher.start(
+        "master", "master_station", "--connect", f"tcp/127.0.0.1:{proxy_port}", "--out", str(tmp_path / "m"), *common
+    )
+    deadline = time.monotonic() + 60.0
+    while "slave data at" not in launcher.log("master"):
+        assert time.monotonic() < deadline and master.poll() is None, launcher.log("master")
+        time.sleep(0.1)
+    time.sleep(1.0)
+    t_outage = request(f"tcp/127.0.0.1:{control_port}", "proxy", "set", {"outage_s": 1.0}, 20.0)["time_ns"] * 1e-9
+    time.sleep(3.0)
+    t_stop = time.time()
+    for p in (master, slave):
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(30) == 0, launcher.log("slave")
+
+    summary = json.loads((tmp_path / "s" / "slave_summary.json").read_text())
+    assert summary["drive"]["faults"] == 0 and summary["watchdog_events"] >= 1
+    tr = read_trace(tmp_path / "s" / "slave_trace.arrows")
+    after = tr["wall_time_s"] >= t_outage
+    w, age, u = tr["hold_weight"], tr["rx_age_ms"], tr["u_s"]
+    assert np.nanmax(age[after]) > 900.0, "the outage did not reach the slave"
+    assert np.all(w[after & (age >= 10.0)] < 1.0), "a cycle with a stale master state did not hold"
+    assert np.count_nonzero(after & (w == 0.0)) > 300, "never fully held"
+    assert np.any((tr["wall_time_s"] > t_outage + 1.0) & (tr["wall_time_s"] < t_stop) & (w == 1.0)), "no resume"
+    periods = np.maximum(1.0, np.round(np.diff(tr["t"]) * 1e3))
+    steps = (np.abs(np.diff(u)) / periods)[after[1:] & (w[1:] < 1.0)]
+    assert steps.max() <= 1.0 + 1e-6, f"torque step of {steps.max():.3f} N per cycle in or out of the hold"

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from hil.can402.protocol import SW_FOLLOWING, EmcyCode, State402
+from hil.can402.protocol import NMT_ID, SW_FOLLOWING, EmcyCode, NmtCommand, State402
 
 
 def _client(rig, **kwargs):
@@ -101,16 +101,21 @@ def test_no_monitoring_before_first_heartbeat_or_after_shutdown(rig) -> None:
     assert c.state == State402.SWITCH_ON_DISABLED
 
 
-def test_client_reports_a_drive_whose_heartbeat_stops(rig) -> None:
-    """The station side's heartbeat consumer: a drive that stops producing heartbeats is lost."""
-    c = _client(rig, drive_heartbeat_s=0.01, drive_lost_after_s=0.2)
+def test_client_reports_a_drive_that_stops_heartbeat_and_pdos_not_one_that_still_answers(rig) -> None:
+    """The station side's heartbeat consumer: a drive silent on both counts is lost; a missing heartbeat
+    alone (what a stall of the station's own process looks like) is not."""
+    c = _client(rig, drive_heartbeat_s=0.01, drive_lost_after_s=0.2, feedback_timeout_s=0.05)
     _run(c, 100)
     assert not c.drive_lost and c.last_drive_heartbeat_s is not None
-    rig.sdo.write(0x1017, 0, 0, "H")  # producer heartbeat off: the drive goes silent
+    rig.sdo.write(0x1017, 0, 0, "H")  # producer heartbeat off; the drive still answers SYNC
+    t_end = time.monotonic() + 0.4
+    while time.monotonic() < t_end:
+        _run(c, 1)
+        time.sleep(0.005)
+    assert not c.drive_lost
+    rig.send(NMT_ID, bytes([NmtCommand.ENTER_PRE_OPERATIONAL, rig.node_id]))  # no PDOs any more
     deadline = time.monotonic() + 5.0
     while not c.drive_lost and time.monotonic() < deadline:
         _run(c, 1)
-        time.sleep(0.005)
-    assert c.drive_lost
-    assert time.monotonic() - c.last_drive_heartbeat_s > 0.2
+    assert c.drive_lost and c.missed_in_row >= 10
     c.shutdown()  # no SDO to a lost drive: returns at once, after the zero-torque RPDO
