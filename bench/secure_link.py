@@ -1,13 +1,14 @@
 """What securing the link costs: session open time and one-way latency of plain TCP, TLS, mutual TLS, mutual
 TLS with access control, and user/password, between two processes on loopback. Prints JSON.
 
-Per mode: --opens times, a listening process (the slave's side) is up and a connecting session (the master's)
-is opened; open_ms is from calling zenoh.open until the link exists (`info.peers_zid()` non-empty). Then the
-master publishes --samples master states (72 B, express, REAL_TIME, as hil.link does) at --rate; the listener
-takes each one's one-way delay (its wall clock minus the send_time_ns in the payload, same host).
+In each of --rounds rounds, for each mode in turn (interleaved, so that a changing machine load weighs on
+every mode alike): a listening process (the slave's side) starts and a connecting session (the master's)
+opens; open_ms is from calling zenoh.open until the link exists (`info.peers_zid()` non-empty). Then the
+master publishes --samples/--rounds master states (72 B, express, REAL_TIME, as hil.link does) at --rate;
+the listener takes each one's one-way delay (its wall clock minus the send_time_ns in the payload).
 Certificates are made by scripts/make_certs.sh into a temporary directory.
 
-Usage: .venv/bin/python bench/secure_link.py [--samples 5000] [--rate 1000] [--opens 5] [--modes tcp,tls,...]
+Usage: .venv/bin/python bench/secure_link.py [--samples 5000] [--rate 1000] [--rounds 5] [--modes tcp,tls,...]
 """
 
 from __future__ import annotations
@@ -78,37 +79,29 @@ def serve(args: argparse.Namespace) -> None:
     print(json.dumps(delays), flush=True)
 
 
-def measure(mode: str, certs: Path, args: argparse.Namespace) -> dict[str, object]:
-    opens: list[float] = []
-    result: dict[str, object] = {}
-    for i in range(args.opens):
-        ep = f"{'tls' if 'tls' in mode else 'tcp'}/127.0.0.1:{free_port()}"
-        child = subprocess.Popen(
-            [sys.executable, __file__, "--serve", mode, "--endpoint", ep, "--certs", str(certs)],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-        )  # fmt: skip
-        assert child.stdout is not None and child.stdin is not None
-        if child.stdout.readline().strip() != "ready":
-            raise SystemExit(f"secure_link: the {mode} listener did not start")
-        t0 = time.perf_counter()
-        session = open_session(connect=[ep], security=security(mode, "master", certs), role="master", prefix=PREFIX)
-        while not list(session.info.peers_zid()):
-            if time.perf_counter() - t0 > 20:
-                raise SystemExit(f"secure_link: no {mode} link after 20 s")
-            time.sleep(0.0005)
-        opens.append((time.perf_counter() - t0) * 1e3)
-        if i == args.opens - 1:
-            publish(session, args)
-        session.close()
-        child.stdin.write("done\n")
-        child.stdin.flush()
-        out, _ = child.communicate(timeout=60)
-        if i == args.opens - 1:
-            delays = np.array(json.loads(out.strip().splitlines()[-1]))
-            result["received"] = int(delays.size)
-            result["one_way_ms"] = summary(delays)
-    result["open_ms"] = summary(np.array(opens))
-    return result
+def one_round(mode: str, certs: Path, args: argparse.Namespace) -> tuple[float, list[float]]:
+    """Start a listener, open a connecting session: (open time in ms, one-way delays in ms of --samples)."""
+    ep = f"{'tls' if 'tls' in mode else 'tcp'}/127.0.0.1:{free_port()}"
+    child = subprocess.Popen(
+        [sys.executable, __file__, "--serve", mode, "--endpoint", ep, "--certs", str(certs)],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    assert child.stdout is not None and child.stdin is not None
+    if child.stdout.readline().strip() != "ready":
+        raise SystemExit(f"secure_link: the {mode} listener did not start")
+    t0 = time.perf_counter()
+    session = open_session(connect=[ep], security=security(mode, "master", certs), role="master", prefix=PREFIX)
+    while not list(session.info.peers_zid()):
+        if time.perf_counter() - t0 > 20:
+            raise SystemExit(f"secure_link: no {mode} link after 20 s")
+        time.sleep(0.0005)
+    open_ms = (time.perf_counter() - t0) * 1e3
+    publish(session, args)
+    session.close()
+    child.stdin.write("done\n")
+    child.stdin.flush()
+    out, _ = child.communicate(timeout=60)
+    return open_ms, json.loads(out.strip().splitlines()[-1])
 
 
 def publish(session: zenoh.Session, args: argparse.Namespace) -> None:
@@ -122,7 +115,7 @@ def publish(session: zenoh.Session, args: argparse.Namespace) -> None:
         time.sleep(0.001)
     period = 1.0 / args.rate
     next_t = time.perf_counter()
-    for k in range(1, args.samples + 1):
+    for k in range(1, args.samples // args.rounds + 1):
         pub.put(wire.encode(MasterState(k * period, 0, 0, 0, 0, 0), boot_id=7, seq=k, send_time_ns=time.time_ns()))
         next_t += period
         while (left := next_t - time.perf_counter()) > 0:
@@ -143,7 +136,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--samples", type=int, default=5000)
     p.add_argument("--rate", type=float, default=1000.0)
-    p.add_argument("--opens", type=int, default=5, help="session opens per mode (the last one carries the samples)")
+    p.add_argument("--rounds", type=int, default=5, help="rounds over the modes: one open and samples/rounds each")
     p.add_argument("--modes", default=",".join(MODES))
     p.add_argument("--serve", choices=MODES, help=argparse.SUPPRESS)
     p.add_argument("--endpoint", help=argparse.SUPPRESS)
@@ -156,10 +149,21 @@ def main() -> None:
         certs = Path(tmp)
         subprocess.run([str(ROOT / "scripts" / "make_certs.sh"), tmp], check=True, capture_output=True)
         (certs / "users.txt").write_text("teleop-master:bench-pass\n")
-        out: dict[str, object] = {"samples": args.samples, "rate_hz": args.rate, "payload_bytes": 72}
-        for mode in args.modes.split(","):
-            out[mode] = measure(mode, certs, args)
-    print(json.dumps(out, indent=2))
+        modes = args.modes.split(",")
+        opens: dict[str, list[float]] = {m: [] for m in modes}
+        delays: dict[str, list[float]] = {m: [] for m in modes}
+        for _ in range(args.rounds):  # modes interleaved: a changing load weighs on all of them alike
+            for mode in modes:
+                open_ms, d = one_round(mode, certs, args)
+                opens[mode].append(open_ms)
+                delays[mode].extend(d)
+    out: dict[str, object] = {"samples": args.samples, "rounds": args.rounds, "rate_hz": args.rate, "payload_bytes": 72}
+    for mode in modes:
+        out[mode] = {
+            "open_ms": summary(np.array(opens[mode])), "received": len(delays[mode]),
+            "one_way_ms": summary(np.array(delays[mode])),
+        }  # fmt: skip
+    print(json.dumps(out, indent=1))
 
 
 if __name__ == "__main__":
