@@ -187,6 +187,12 @@ def test_access_control_delivers_nothing_from_an_intruder(certs: Path, sessions:
     assert wait_for(lambda: slave.peer_seen and master.peer_seen and master.matched and slave.matched)
     at_slave = RawCounter(slave_s, wire.state_key(PREFIX, "master"), master.boot_id)
     at_master = RawCounter(master_s, wire.state_key(PREFIX, "slave"), slave.boot_id)
+    tokens: set[str] = set()  # every liveliness token of either role that reaches the slave or the master
+    for s in (slave_s, master_s):
+        for role in ("master", "slave"):
+            s.liveliness().declare_subscriber(
+                wire.alive_key(PREFIX, role), lambda t: tokens.add(str(t.key_expr)), history=True
+            )
     intruder = sessions.open(connect=[ep], security=mtls(certs, intruder_cert))
     assert wait_for(lambda: links(intruder) == 1), "the intruder has a valid certificate: it must get a link"
     intrude(intruder, boot_id=0xBAD)
@@ -197,6 +203,8 @@ def test_access_control_delivers_nothing_from_an_intruder(certs: Path, sessions:
     assert wait_for(lambda: at_slave.legit > 0 and at_master.legit > 0)
     time.sleep(0.2)
     assert at_slave.other == 0 and at_master.other == 0
+    assert wire.alive_key(PREFIX, "master", master.boot_id) in tokens  # the watch works: it sees the master's
+    assert not any(t.endswith("/alive/00000bad") for t in tokens), tokens
     assert slave.state_inbox.peer_restarts == 0 and slave.peer_appeared == 1 and slave.peer_lost == 0
     assert master.state_inbox.accepted > 0
 

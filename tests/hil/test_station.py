@@ -67,6 +67,8 @@ def test_station_pair_over_mtls_and_access_control_ignores_an_intruder(launcher,
     thread = threading.Thread(target=intrude)
     thread.start()
     try:
+        time.sleep(1.0)  # the intruder's master token and states would make the slave see a master now
+        assert "master seen" not in launcher.log("slave")
         master = launcher.start(
             "master", "master_station", "--connect", ep, *tls_args(certs, "master", "slave"), "--duration", "3",
             "--prefix", prefix, "--out", str(tmp_path / "m"),
