@@ -21,23 +21,38 @@ from dataclasses import dataclass
 
 
 @dataclass(frozen=True, slots=True)
+class ImpedanceModel:
+    """f = M a + B v + K x + f_0: mass_kg (kg), damping_nspm (N s/m), stiffness_npm (N/m), offset_n f_0 (N;
+    -K x_w for a spring engaged from x_w). The slave's environment estimate and the master's target."""
+
+    mass_kg: float
+    damping_nspm: float
+    stiffness_npm: float
+    offset_n: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
 class SlaveSample:
-    """The slave's state as the master receives it: x_s (m), dx_s (m/s), f_e (N), wave v_s (sqrt(W))."""
+    """The slave's state as the master receives it: x_s (m), dx_s (m/s), f_e (N), wave v_s (sqrt(W)), and
+    the slave's environment estimate when it runs one (None otherwise)."""
 
     x_s: float = 0.0
     dx_s: float = 0.0
     f_e: float = 0.0
     wave: float = 0.0
+    estimate: ImpedanceModel | None = None
 
 
 @dataclass(frozen=True, slots=True)
 class MasterSample:
-    """The master's state as the slave receives it: x_m (m), dx_m (m/s), f_h (N), wave u_m (sqrt(W))."""
+    """The master's state as the slave receives it: x_m (m), dx_m (m/s), f_h (N), wave u_m (sqrt(W)), and the
+    target impedance the master renders when it adapts it (None: the configured one)."""
 
     x_m: float = 0.0
     dx_m: float = 0.0
     f_h: float = 0.0
     wave: float = 0.0
+    target: ImpedanceModel | None = None
 
 
 SLAVE_AT_REST = SlaveSample()

@@ -107,6 +107,18 @@ def _zoh_closed_form(k: float, c: float, dt: float) -> tuple[float, ...] | None:
     return tuple(v.real for v in (*phi, *gam))
 
 
+def zoh_discretisation(mass_kg: float, damping_nspm: float, stiffness_npm: float, dt_s: float) -> tuple[float, ...]:
+    """Exact zero-order-hold step of M a + B v + K x = F over dt_s (s): (p00, p01, p10, p11, b0, b1) with
+    (x, v) <- ((p00 x + p01 v + b0 F), (p10 x + p11 v + b1 F))."""
+    k, c, m = stiffness_npm / mass_kg, damping_nspm / mass_kg, mass_kg
+    closed = _zoh_closed_form(k, c, dt_s)
+    if closed is None:
+        p00, p01, p10, p11, _g00, g01, _g10, g11 = _expm2((0.0, 1.0, -k, -c), dt_s)
+        closed = (p00, p01, p10, p11, g01, g11)
+    # input matrix is (0, 1/M)
+    return (*closed[:4], closed[4] / m, closed[5] / m)
+
+
 class MassSpringDamper:
     """M a + B v + K x = F with F held over each step; integrated exactly (zero-order hold).
 
@@ -139,13 +151,7 @@ class MassSpringDamper:
     def _discretisation(self, dt_s: float) -> tuple[float, ...]:
         d = self._cache.get(dt_s)
         if d is None:
-            k, c, m = self.stiffness_npm / self.mass_kg, self.damping_nspm / self.mass_kg, self.mass_kg
-            closed = _zoh_closed_form(k, c, dt_s)
-            if closed is None:
-                p00, p01, p10, p11, _g00, g01, _g10, g11 = _expm2((0.0, 1.0, -k, -c), dt_s)
-                closed = (p00, p01, p10, p11, g01, g11)
-            # input matrix is (0, 1/M)
-            d = (*closed[:4], closed[4] / m, closed[5] / m)
+            d = zoh_discretisation(self.mass_kg, self.damping_nspm, self.stiffness_npm, dt_s)
             if len(self._cache) > 64:  # real-time drives advance by ever-different steps
                 self._cache.clear()
             self._cache[dt_s] = d

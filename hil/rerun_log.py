@@ -31,6 +31,13 @@ PANELS = (
     ("Measured one-way delay (ms)", ["/master/rx_delay_ms", "/slave/rx_delay_ms"]),
     ("Loop period error (us)", ["/master/period_error_us", "/slave/period_error_us"]),
 )
+# unknown environment (target impedance following the slave's estimate) and the passivity observer
+ENVIRONMENT_PANELS = (
+    ("Stiffness K (N/m): master's target, slave's estimate", ["/master/target_k", "/slave/est_k"]),
+    ("Damping B (N s/m): master's target, slave's estimate", ["/master/target_b", "/slave/est_b"]),
+    ("Offset f_0 (N): master's target, slave's estimate", ["/master/target_f0", "/slave/est_f0"]),
+    ("Channel energy (J): passivity observer", ["/passivity/energy_j"]),
+)
 
 
 def blueprint(panels: Sequence[tuple[str, list[str]]] = PANELS) -> rrb.Blueprint:
@@ -67,7 +74,7 @@ class RerunSink:
     ) -> None:
         self.columns = list(columns)
         self._time_index = self.columns.index("wall_time_s")
-        shown = {path for _, paths in PANELS for path in paths} | {f"/{role}/hold_weight"}
+        shown = {path for _, paths in (*PANELS, *ENVIRONMENT_PANELS) for path in paths} | {f"/{role}/hold_weight"}
         names = logged if logged is not None else [c for c in self.columns if entity_path(role, c) in shown]
         self._logged = [(self.columns.index(c), entity_path(role, c)) for c in names]
         self._rows: list[Sequence[float]] = []

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from hil.plant import Impedance
 from hil.scaling import DriveScaling
 from slave_station.controller import SlaveControllerParams
+from slave_station.env_estimator import EnvEstimatorParams
 from slave_station.safe_hold import SafeHoldParams
 
 
@@ -32,6 +33,8 @@ class SlaveStationConfig:
     seed: int = 0
     slave_robot: Impedance = field(default_factory=paper_robot)
     environment: Impedance = field(default_factory=paper_environment)
+    wall_m: float | None = None
+    estimator: EnvEstimatorParams = field(default_factory=EnvEstimatorParams)
     slave: SlaveControllerParams = field(default_factory=SlaveControllerParams)
     safe_hold: SafeHoldParams = field(default_factory=SafeHoldParams)
     slave_drive: DriveScaling = field(default_factory=default_slave_drive)

@@ -4,7 +4,9 @@ The slave tracks the delayed master: e = x_m(t-T) - x_s (eq. 17), on the surface
 s = e + beta |de|^gamma sign(de) (eq. 18). Without an acceleration sensor (eq. 22) the delayed master
 acceleration is taken from the target impedance the master enforces:
     a_m(t-T) = (f_h(t-T) - B_e v_m(t-T) - K_e x_m(t-T)) / M_e,
-and the same estimate is used in K_cs (eq. 23). |de|^(1-gamma) de is computed as
+and the same estimate is used in K_cs (eq. 23). A master that adapts its target to an unknown
+environment sends the target with its state; the slave then uses that (delayed, like the state, and
+with its offset f_0) in place of the configured one. |de|^(1-gamma) de is computed as
 sign(de) |de|^(2-gamma), which is finite at de = 0 for 1 < gamma < 2.
 """
 
@@ -13,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from hil.bilateral import ImpedanceModel
 from hil.plant import Impedance
 from hil.sliding import Bounds, ReachingLaw
 
@@ -71,8 +74,13 @@ class SlaveController:
         p = self.params
         return e + p.beta * math.copysign(abs(de) ** p.gamma, de)
 
-    def master_acceleration(self, x_m: float, v_m: float, f_h: float) -> float:
-        """The delayed master's acceleration (m/s^2) from its target impedance (eq. 22)."""
+    def master_acceleration(self, x_m: float, v_m: float, f_h: float, target: ImpedanceModel | None = None) -> float:
+        """The delayed master's acceleration (m/s^2) from its target impedance (eq. 22): the configured one,
+        or the adapted `target` the master rendered then (with its offset), when it sends one."""
+        if target is not None and target.mass_kg > 0:
+            return (
+                f_h - target.offset_n - target.damping_nspm * v_m - target.stiffness_npm * x_m
+            ) / target.mass_kg
         t = self.params.target
         return (f_h - t.damping_nspm * v_m - t.stiffness_npm * x_m) / t.mass_kg
 
@@ -85,7 +93,8 @@ class SlaveController:
         ) + self._c * (r + 1.0) * abs(de) ** (2.0 - p.gamma)
 
     def step(
-        self, x_s: float, v_s: float, f_e: float, x_m: float, v_m: float, f_h: float, *, wave: float = 0.0
+        self, x_s: float, v_s: float, f_e: float, x_m: float, v_m: float, f_h: float, *, wave: float = 0.0,
+        master_target: ImpedanceModel | None = None,
     ) -> SlaveCommand:
         """One control period: local x_s (m), v_s (m/s), f_e (N), the delayed master's x_m, v_m, f_h (the
         master's wave is not used)."""
@@ -93,7 +102,7 @@ class SlaveController:
         e = x_m - x_s
         de = v_m - v_s
         s = self.sliding_variable(e, de)
-        a_m = self.master_acceleration(x_m, v_m, f_h)
+        a_m = self.master_acceleration(x_m, v_m, f_h, master_target)
         u0 = self.m_hat * (self._c * math.copysign(abs(de) ** (2.0 - p.gamma), de) + a_m) + self.b_hat * v_s + f_e
         k = self.gain(a_m, v_s, de)
         u1 = self.m_hat * k * p.reaching.term(s)

@@ -45,7 +45,7 @@ class SlaveRole:
 
     def make_axis(self) -> ServoAxis:
         c = self.config
-        world = RobotEnvironmentWorld(c.slave_robot, c.environment)
+        world = RobotEnvironmentWorld(c.slave_robot, c.environment, wall_m=c.wall_m)
         return ServoAxis(world, c.slave_drive, c.force_noise_std_n, seed=c.seed + 1, max_substep_s=1.0 / c.rate_hz)
 
     def cycle(self, t_s: float, fb: Feedback, link: PeerLink, now_mono_ns: int) -> tuple[float, Sequence[float]]:

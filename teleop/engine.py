@@ -25,19 +25,27 @@ from hil.bilateral import MASTER_AT_REST, SLAVE_AT_REST, MasterSample, SlaveSamp
 from hil.can402.client import DriveClient
 from hil.can402.host import EmulatedDrive
 from hil.metrics import effort_metrics, instability, tracking_metrics
+from hil.passivity import channel_energy, passivity_metrics
 from hil.scaling import DriveScaling
 from hil.servo import ServoAxis
+from hil.unknown_env_metrics import unknown_environment_metrics
 from master_station.controller import MasterController
 from master_station.operator import make_profile
 from master_station.world import DeviceHandWorld
 from slave_station.controller import SlaveController
+from slave_station.env_estimator import EnvEstimator
 from slave_station.world import RobotEnvironmentWorld
 from teleop.scenario import Scenario
 
-TRACE_COLUMNS = (
+ROW_COLUMNS = (
     "t", "x_m", "dx_m", "f_h", "x_s", "dx_s", "f_e", "u_m", "u_s", "s_m", "s_s", "e_p", "e_f",
     "x_m_delayed", "f_h_delayed", "x_s_delayed", "f_e_delayed",
+    "target_m", "target_b", "target_k", "target_f0", "est_m", "est_b", "est_k", "est_f0",
 )  # fmt: skip
+# target_*: the master's target impedance (kg, N s/m, N/m, N); est_*: the slave's environment estimate
+# (NaN without an estimator); passivity_j: the channel's observed energy (hil.passivity), from the others
+TRACE_COLUMNS = (*ROW_COLUMNS, "passivity_j")
+NO_ESTIMATE = (math.nan,) * 4
 
 
 @dataclass
@@ -50,7 +58,7 @@ class SimulationResult:
 def _worlds(sc: Scenario) -> tuple[DeviceHandWorld, RobotEnvironmentWorld]:
     return (
         DeviceHandWorld(sc.master_device, sc.hand, make_profile(sc.operator)),
-        RobotEnvironmentWorld(sc.slave_robot, sc.environment),
+        RobotEnvironmentWorld(sc.slave_robot, sc.environment, wall_m=sc.wall_m),
     )
 
 
@@ -67,6 +75,7 @@ def simulate(sc: Scenario, through_can: bool = False) -> SimulationResult:
     master_world, slave_world = _worlds(sc)
     master = MasterController(sc.master, dt)
     slave = SlaveController(sc.slave)
+    estimator = EnvEstimator(sc.estimator, sc.slave.target) if sc.estimator.enabled else None
     back_steps = max(delay_steps, 1)
     rows: list[tuple[float, ...]] = []
     sent: list[MasterSample] = []  # master -> slave, indexed by the period they were sent in
@@ -84,13 +93,15 @@ def simulate(sc: Scenario, through_can: bool = False) -> SimulationResult:
             t = k * dt
             sd = returned[k - back_steps] if k >= back_steps else SLAVE_AT_REST
             xm, vm, fh, cm = step_master(master, sd)
-            sent.append(MasterSample(xm, vm, fh, cm.wave))
+            sent.append(MasterSample(xm, vm, fh, cm.wave, getattr(master, "target_model", None)))
             md = sent[k - delay_steps] if k >= delay_steps else MASTER_AT_REST
             xs, vs, fe, cs = step_slave(slave, md)
-            returned.append(SlaveSample(xs, vs, fe, cs.wave))
+            est = None if estimator is None else estimator.step(xs, vs, fe, dt)
+            returned.append(SlaveSample(xs, vs, fe, cs.wave, est))
             rows.append((
                 t, xm, vm, fh, xs, vs, fe, cm.u_n, cs.u_n, cm.s, cs.s, md.x_m - xs, md.f_h - fe,
-                md.x_m, md.f_h, sd.x_s, sd.f_e,
+                md.x_m, md.f_h, sd.x_s, sd.f_e, *_target_of(master),
+                *(NO_ESTIMATE if est is None else (est.mass_kg, est.damping_nspm, est.stiffness_npm, est.offset_n)),
             ))  # fmt: skip
             if not (abs(xm) < 1e3 and abs(xs) < 1e3):
                 reason = "position diverged beyond 1000 m"
@@ -103,6 +114,19 @@ def simulate(sc: Scenario, through_can: bool = False) -> SimulationResult:
     trace = _columns(rows)
     metrics = compute_metrics(sc, trace, reason)
     return SimulationResult(sc, trace, metrics)
+
+
+def _target_kw(md: MasterSample) -> dict[str, Any]:
+    """The adapted master target for the slave controller, only when the master sends one."""
+    return {} if md.target is None else {"master_target": md.target}
+
+
+def _target_of(master: MasterController) -> tuple[float, float, float, float]:
+    """The master's target impedance and offset now (NaN for a controller that renders none)."""
+    t = getattr(master, "target", None)
+    if t is None:
+        return NO_ESTIMATE
+    return t.mass_kg, t.damping_nspm, t.stiffness_npm, master.target_offset_n
 
 
 def _sampled_sides(sc: Scenario, master_world: DeviceHandWorld, slave_world: RobotEnvironmentWorld, dt: float):
@@ -138,7 +162,7 @@ def _sampled_sides(sc: Scenario, master_world: DeviceHandWorld, slave_world: Rob
 
     def step_slave(ctrl: SlaveController, md: MasterSample):
         x, v, f = sense_s()
-        c = ctrl.step(x, v, f, md.x_m, md.dx_m, md.f_h, wave=md.wave)
+        c = ctrl.step(x, v, f, md.x_m, md.dx_m, md.f_h, wave=md.wave, **_target_kw(md))
         command_s(c.u_n)
         return x, v, f, c
 
@@ -171,7 +195,9 @@ def _can_sides(sc: Scenario, master_world: DeviceHandWorld, slave_world: RobotEn
 
     def step_slave(ctrl: SlaveController, md: MasterSample):
         fb = slave_client.sync()
-        c = ctrl.step(fb.position_m, fb.velocity_mps, fb.force_n, md.x_m, md.dx_m, md.f_h, wave=md.wave)
+        c = ctrl.step(
+            fb.position_m, fb.velocity_mps, fb.force_n, md.x_m, md.dx_m, md.f_h, wave=md.wave, **_target_kw(md)
+        )
         slave_client.send_torque(c.u_n)
         return fb.position_m, fb.velocity_mps, fb.force_n, c
 
@@ -189,7 +215,9 @@ def _paper_sides(master_world: DeviceHandWorld, slave_world: RobotEnvironmentWor
 
     def step_slave(ctrl: SlaveController, md: MasterSample):
         s = slave_world.sense()
-        c = ctrl.step(s.position_m, s.velocity_mps, s.force_n, md.x_m, md.dx_m, md.f_h, wave=md.wave)
+        c = ctrl.step(
+            s.position_m, s.velocity_mps, s.force_n, md.x_m, md.dx_m, md.f_h, wave=md.wave, **_target_kw(md)
+        )
         slave_world.advance(c.u_n, dt)
         return s.position_m, s.velocity_mps, s.force_n, c
 
@@ -197,14 +225,17 @@ def _paper_sides(master_world: DeviceHandWorld, slave_world: RobotEnvironmentWor
 
 
 def _columns(rows: list[tuple[float, ...]]) -> dict[str, np.ndarray]:
-    matrix = np.asarray(rows, dtype=np.float64).reshape(-1, len(TRACE_COLUMNS))
-    return {name: matrix[:, i] for i, name in enumerate(TRACE_COLUMNS)}
+    matrix = np.asarray(rows, dtype=np.float64).reshape(-1, len(ROW_COLUMNS))
+    trace = {name: matrix[:, i] for i, name in enumerate(ROW_COLUMNS)}
+    trace["passivity_j"] = channel_energy(trace["t"], trace["f_h"], trace["dx_m"], trace["f_e"], trace["dx_s"])
+    return trace
 
 
 def compute_metrics(sc: Scenario, trace: dict[str, np.ndarray], reason: str | None) -> dict[str, Any]:
     """metrics.json of an offline run."""
     rate = 1.0 / sc.control_period_s
-    reason = reason or instability({k: v for k, v in trace.items() if k != "t"})
+    checked = {k: v for k, v in trace.items() if k != "t" and not k.startswith(("est_", "target_"))}
+    reason = reason or instability(checked)
     if reason is None and trace["t"].size < int(round(sc.duration_s * rate)):
         reason = "run ended early"
     metrics: dict[str, Any] = {
@@ -218,6 +249,14 @@ def compute_metrics(sc: Scenario, trace: dict[str, np.ndarray], reason: str | No
     metrics.update(tracking_metrics(trace["t"], trace["e_p"], trace["e_f"], sc.delay_ms * 1e-3 + sc.warmup_s))
     metrics.update(effort_metrics("master", trace["u_m"], rate))
     metrics.update(effort_metrics("slave", trace["u_s"], rate))
+    metrics["passivity"] = passivity_metrics(
+        trace["t"], trace["f_h"], trace["dx_m"], trace["f_e"], trace["dx_s"], sc.delay_ms * 1e-3
+    )
+    unknown = sc.master.target != sc.environment or sc.wall_m is not None
+    if unknown or sc.estimator.enabled or sc.master.adaptation.enabled:
+        metrics["unknown_environment"] = unknown_environment_metrics(
+            trace, sc.environment, sc.wall_m, sc.delay_ms * 1e-3 + sc.warmup_s
+        )
     metrics["stable"] = reason is None and all(
         math.isfinite(v) for v in metrics.values() if isinstance(v, float)
     )

@@ -94,3 +94,83 @@ def errors_vs_delay(rows: list[dict], group_names: list[str], out_dir: Path, tit
         ax.set_title(f"{label.split(' $')[0]} against delay - {title}")
         paths.append(_save(fig, out_dir / filename))
     return paths
+
+
+MAP_METRICS = (
+    "position_error_rms_m", "force_error_rms_n", "master_chattering_rms_n", "slave_chattering_rms_n",
+    "unknown_environment.force_error_rms_after_n", "unknown_environment.time_to_converge_s",
+    "passivity.energy_min_j",
+)  # fmt: skip
+
+
+def _label(value: object) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def stability_map(
+    rows: list[dict], x: str, y: str, facets: list[str], out_dir: Path, title: str,
+    metric: str = "position_error_rms_m",
+) -> Path:  # fmt: skip
+    """Write stability_map.png: a grid of cells, swept parameter x across, y up, one panel per combination of
+    the `facets` values. A stable ("ok") cell is coloured by `metric` (log scale when it spans a decade and is
+    positive) with its value written in; an unstable cell is a red X; a failed or not run one is grey."""
+    def key(r: dict, names: list[str]) -> tuple:
+        return tuple(r.get(n) for n in names)
+
+    xs = sorted({r.get(x) for r in rows}, key=_sort_key)
+    ys = sorted({r.get(y) for r in rows}, key=_sort_key)
+    panels = sorted({key(r, facets) for r in rows}, key=lambda k: tuple(_sort_key(v) for v in k))
+    values = [r[metric] for r in rows if r.get("status") == "ok" and isinstance(r.get(metric), int | float)]
+    finite = [v for v in values if np.isfinite(v)]
+    log = bool(finite) and min(finite) > 0 and max(finite) > 10 * min(finite)
+    norm = matplotlib.colors.LogNorm(min(finite), max(finite)) if log else (
+        matplotlib.colors.Normalize(min(finite), max(finite) if max(finite) > min(finite) else min(finite) + 1)
+        if finite else matplotlib.colors.Normalize(0, 1)
+    )  # fmt: skip
+    cmap = plt.get_cmap("viridis")
+    cols = min(3, len(panels))
+    nrows = -(-len(panels) // cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(1.2 + 0.9 * len(xs) * cols + 1.5, 1.0 + 0.6 * len(ys) * nrows + 1.2),
+                             squeeze=False)  # fmt: skip
+    for ax, panel in zip(axes.flat, panels, strict=False):
+        members = {(r.get(x), r.get(y)): r for r in rows if key(r, facets) == panel}
+        for i, xv in enumerate(xs):
+            for j, yv in enumerate(ys):
+                r = members.get((xv, yv))
+                status = r.get("status") if r else None
+                v = r.get(metric) if r else None
+                if status == "ok" and isinstance(v, int | float) and np.isfinite(v):
+                    ax.add_patch(plt.Rectangle((i - 0.5, j - 0.5), 1, 1, color=cmap(norm(v))))
+                    ax.text(i, j, f"{v:.2g}", ha="center", va="center", fontsize=7,
+                            color="white" if norm(v) < 0.6 else "black")  # fmt: skip
+                elif status == "unstable":
+                    ax.add_patch(plt.Rectangle((i - 0.5, j - 0.5), 1, 1, color="#f4cccc"))
+                    ax.plot(i, j, "x", color="#c00000", markersize=12, mew=2)
+                else:
+                    ax.add_patch(plt.Rectangle((i - 0.5, j - 0.5), 1, 1, color="#dddddd"))
+        ax.set_xlim(-0.5, len(xs) - 0.5)
+        ax.set_ylim(-0.5, len(ys) - 0.5)
+        ax.set_xticks(range(len(xs)), [_label(v) for v in xs])
+        ax.set_yticks(range(len(ys)), [_label(v) for v in ys])
+        ax.set_xlabel(x)
+        if ax in axes[:, 0]:
+            ax.set_ylabel(y)
+        ax.set_title(", ".join(f"{n}={_label(v)}" for n, v in zip(facets, panel, strict=True)) or "all cases",
+                     fontsize=9)  # fmt: skip
+    for ax in list(axes.flat)[len(panels):]:
+        ax.axis("off")
+    fig.colorbar(matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap), ax=axes, label=f"{metric} (stable cells)",
+                 shrink=0.8)  # fmt: skip
+    fig.suptitle(f"Stability map: red X unstable, grey not run - {title}")
+    fig.savefig(out_dir / "stability_map.png", dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    return out_dir / "stability_map.png"
+
+
+def _sort_key(value: object) -> tuple:
+    """Numbers in order, then booleans, then anything else by its text (None last)."""
+    if isinstance(value, bool):
+        return (1, int(value), "")
+    if isinstance(value, int | float):
+        return (0, float(value), "")
+    return (2 if value is not None else 3, 0.0, str(value))

@@ -8,6 +8,7 @@ the controllers' bounds, so uncertainty is simulated by moving them inside (or o
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -18,12 +19,15 @@ from master_station.controller import MasterControllerParams
 from master_station.operator import make_profile
 from slave_station.config import default_slave_drive, paper_environment, paper_robot
 from slave_station.controller import SlaveControllerParams
+from slave_station.env_estimator import EnvEstimatorParams
 from slave_station.safe_hold import SafeHoldParams
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """One run. Times in s, delay in ms (one way, each direction), rate in Hz."""
+    """One run. Times in s, delay in ms (one way, each direction), rate in Hz. wall_m (m): the environment is
+    engaged only beyond this position (free motion before it); None: permanent contact (the paper).
+    estimator: the slave's online identification of the environment (off by default)."""
 
     delay_ms: float = 200.0
     duration_s: float = 20.0
@@ -37,6 +41,8 @@ class Scenario:
     hand: Impedance = field(default_factory=paper_hand)
     slave_robot: Impedance = field(default_factory=paper_robot)
     environment: Impedance = field(default_factory=paper_environment)
+    wall_m: float | None = None
+    estimator: EnvEstimatorParams = field(default_factory=EnvEstimatorParams)
     master: MasterControllerParams = field(default_factory=MasterControllerParams)
     slave: SlaveControllerParams = field(default_factory=SlaveControllerParams)
     safe_hold: SafeHoldParams = field(default_factory=SafeHoldParams)
@@ -54,6 +60,8 @@ class Scenario:
             raise ValueError(f"warmup_s: must be >= 0, got {self.warmup_s}")
         if not self.force_noise_std_n >= 0:
             raise ValueError(f"force_noise_std_n: must be >= 0, got {self.force_noise_std_n}")
+        if self.wall_m is not None and not math.isfinite(self.wall_m):
+            raise ValueError(f"wall_m: must be finite, got {self.wall_m}")
         make_profile(self.operator)
 
     @property

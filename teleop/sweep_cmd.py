@@ -27,7 +27,7 @@ from typing import Any
 
 from hil.cli_errors import UsageError, non_negative_float, positive_float, positive_int, rerun_url, seed
 from hil.config import load_toml, to_toml
-from teleop.plots import errors_vs_delay
+from teleop.plots import MAP_METRICS, errors_vs_delay, stability_map
 from teleop.progress import Progress, format_duration
 from teleop.scenario import Scenario
 from teleop.simulate_cmd import scenario_from_args
@@ -59,6 +59,11 @@ def register(sub: Any) -> None:
                    help="sim: keep each case's trace.arrows and recording.rrd (hil cases always do)")  # fmt: skip
     p.add_argument("--rerun-connect", type=rerun_url, metavar="URL",
                    help="hil: both stations also log live to this Rerun viewer (one recording per case)")  # fmt: skip
+    p.add_argument("--map", metavar="X,Y", help="also draw stability_map.png: stable/unstable cells over two swept "
+                   "parameters (delay_ms or --param names), one panel per value of the others (default: the first "
+                   "two swept with more than one value, --params first)")  # fmt: skip
+    p.add_argument("--map-metric", choices=MAP_METRICS, default=MAP_METRICS[0], help="colour of the map's stable "
+                   f"cells ({MAP_METRICS[0]})")  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(run=run)
 
@@ -121,6 +126,21 @@ def _spec_from_dir(src: Path) -> tuple[dict[str, Any], Scenario, dict[str, dict[
     return spec, base, {r["case_id"]: r for r in results["rows"]}
 
 
+def map_axes(text: str | None, spec: dict[str, Any]) -> tuple[str, str] | None:
+    """The map's (x, y) parameters from --map, or the default pair; None when fewer than two are swept."""
+    values = {"delay_ms": spec["delays_ms"], **spec["params"]}
+    if text is None:
+        varied = [n for n in [*spec["params"], "delay_ms"] if len(values[n]) > 1]
+        return (varied[0], varied[1]) if len(varied) >= 2 else None
+    names = [n.strip() for n in text.split(",")]
+    if len(names) != 2 or names[0] == names[1]:
+        raise UsageError(f"--map: expected two different swept parameters X,Y, got {text!r}")
+    for n in names:
+        if n not in values:
+            raise UsageError(f"--map: {n!r} is not swept (swept: {', '.join(values)})")
+    return names[0], names[1]
+
+
 def _destination(out: str | None) -> Path:
     if out:
         path = Path(out)
@@ -178,6 +198,7 @@ def run(args: argparse.Namespace) -> int:
         cases = build_cases(spec["mode"], base, spec["delays_ms"], spec["params"])
     except GridError as exc:
         raise UsageError(str(exc)) from None
+    args.map_axes = map_axes(args.map, spec)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.tmp-", dir=out.parent))
@@ -241,6 +262,10 @@ def _sweep(
     write_results(tmp, header, final)
     if not args.no_plots:
         errors_vs_delay(final, names[1:], tmp, f"{mode}, {base.duration_s:g} s per case")
+        if args.map_axes is not None:
+            x, y = args.map_axes
+            stability_map(final, x, y, [n for n in names if n not in (x, y)], tmp,
+                          f"{mode}, {base.duration_s:g} s per case", args.map_metric)  # fmt: skip
     _publish(tmp, out)
     counts = {s: sum(r["status"] == s for r in final) for s in ("ok", "unstable", "failed", "pending")}
     summary = ", ".join(f"{n} {s}" for s, n in counts.items() if n)

@@ -27,6 +27,11 @@ TABLE_METRICS = (
     ("measured_delay_ms.p99", "measured delay p99 (ms)"),
     ("loop.master.period_error_p99_us", "master period err. p99 (us)"),
     ("loop.slave.period_error_p99_us", "slave period err. p99 (us)"),
+    ("unknown_environment.time_to_converge_s", "t converge (s)"),
+    ("unknown_environment.force_error_rms_before_n", "e_f rms before conv. (N)"),
+    ("unknown_environment.force_error_rms_after_n", "e_f rms after conv. (N)"),
+    ("unknown_environment.contact.force_peak_n", "contact f_e peak (N)"),
+    ("passivity.energy_min_j", "passivity E min (J)"),
 )
 
 

@@ -112,3 +112,26 @@ def test_non_finite_input_is_refused():
     c = MasterController(params(), dt_s=1e-3)
     with pytest.raises(FloatingPointError):
         c.step(float("nan"), 0.0, 0.0)
+
+
+def test_adaptation_off_ignores_the_estimate_and_on_it_changes_the_target_without_a_jump_of_s():
+    from hil.bilateral import ImpedanceModel, SlaveSample
+    from master_station.target_adaptation import TargetAdaptationParams
+
+    fast = TargetAdaptationParams(enabled=True, mass_rate=1e6, damping_rate=1e6, stiffness_rate=1e6, offset_rate=1e6)
+    off = MasterController(MasterControllerParams(), 1e-3)
+    plain = MasterController(MasterControllerParams(), 1e-3)
+    on = MasterController(MasterControllerParams(adaptation=fast), 1e-3)
+    est = SlaveSample(estimate=ImpedanceModel(2.0, 20.0, 400.0, -8.0))
+    for _ in range(500):  # integrals of eq. (13) grow: a target change would move s a lot
+        a, b = off.step(0.05, 0.0, 2.0, slave=est), plain.step(0.05, 0.0, 2.0)
+        assert a == b
+        c = on.step(0.05, 0.0, 2.0)
+    assert c == b and on.target == MasterControllerParams().target
+    s_before = c.s
+    c = on.step(0.05, 0.0, 2.0, slave=est)
+    assert on.target.stiffness_npm == 400.0 and on.target_offset_n == -8.0
+    assert on.target_model.stiffness_npm == 400.0 and off.target_model is None
+    nxt = on.step(0.05, 0.0, 2.0, slave=est)
+    # without the shift s would jump by (K1/M1 - K0/M0) int x dt + ... = about 3.75 m/s; with it, by one step's integral
+    assert abs(nxt.s - s_before) < 0.05

@@ -17,6 +17,7 @@ from hil.config import load_toml
 from hil.record import read_trace
 from teleop.cli import main
 from teleop.scenario import Scenario
+from teleop.sweep_results import flatten
 
 ENTITIES = {"/master/x_m", "/master/f_h", "/master/u_m", "/slave/x_s", "/slave/f_e", "/slave/u_s", "/errors/e_p",
             "/errors/e_f"}  # fmt: skip
@@ -60,9 +61,9 @@ def test_grid_of_delays_and_parameters_writes_every_output(tmp_path):
         assert case_sc["delay_ms"] == row["delay_ms"] == metrics["delay_ms"]
         assert case_sc["slave"]["reaching"]["epsilon"] == row["slave.reaching.epsilon"]
         assert row["status"] == "ok" and row["reason"] is None
-        for key, value in metrics.items():  # every metric, in both files
+        for key, value in flatten(metrics).items():  # every metric (nested ones with dotted names), in both files
             assert row[key] == value
-            assert crow[key] == (str(value).lower() if isinstance(value, bool) else str(value))
+            assert crow[key] == ("" if value is None else str(value).lower() if isinstance(value, bool) else str(value))
     # results.md: a row per case, with the swept values as given
     md = (out / "results.md").read_text().splitlines()
     assert md[0].startswith("| case | status | delay_ms | slave.reaching.epsilon | master.reaching.fast |")
@@ -177,6 +178,9 @@ def test_unstable_cases_are_kept_with_their_reason(tmp_path):
         (["--mode", "fast"], "invalid choice"),
         (["--rerun-connect", "rerun+http://127.0.0.1:9876/proxy"], "--rerun-connect: the live view is of the stations"),
         (["--resume", "/nonexistent/sweep"], "no such directory"),
+        (["--map", "rate_hz,delay_ms"], "--map: 'rate_hz' is not swept"),
+        (["--map", "delay_ms"], "--map: expected two different swept parameters"),
+        (["--map-metric", "nothing"], "invalid choice"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, args, match):
@@ -204,3 +208,14 @@ def test_bad_input_from_the_console_script(tmp_path):
     r = sweep("--param", "slave.reaching.epsilonx=0.1", "--out", str(tmp_path / "sw"))
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
     assert "unknown parameter 'slave.reaching.epsilonx'" in r.stderr
+
+
+def test_two_swept_parameters_give_a_stability_map(tmp_path):
+    out = tmp_path / "sw"
+    r = sweep("--delays-ms", "0", "--param", "rate_hz=250,1000", "--param", "slave.reaching.epsilon=0.05,0.2",
+              "--duration", "1.5", "--out", str(out))  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    png = out / "stability_map.png"
+    assert png.stat().st_size > 10_000
+    rows = json.loads((out / "results.json").read_text())["rows"]
+    assert all("passivity.energy_min_j" in row for row in rows)
