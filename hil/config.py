@@ -13,7 +13,7 @@ import re
 import tomllib
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -81,6 +81,11 @@ def from_mapping(cls: type[T], data: Mapping[str, Any], path: str = "") -> T:
             known = ", ".join(sorted(fields))
             raise ConfigError(f"{where}: unknown key (known: {known})")
         kwargs[key] = _coerce(hints[key], value, where)
+    missing = [name for name, f in fields.items() if name not in kwargs and f.default is dataclasses.MISSING
+               and f.default_factory is dataclasses.MISSING]  # fmt: skip
+    if missing:
+        where = ", ".join(f"{path}.{name}" if path else name for name in missing)
+        raise ConfigError(f"{where}: missing (this table has no default for it)")
     try:
         return cls(**kwargs)
     except ValueError as exc:
@@ -97,9 +102,9 @@ def _within(path: str, message: str, fields: Mapping[str, Any]) -> str:
     return f"{path}.{message}" if head in fields else f"{path}: {message}"
 
 
-def load_toml(cls: type[T], path: str | Path, own_keys_only: bool = False) -> T:
-    """Read a TOML file into dataclass `cls`; with own_keys_only, top-level keys that are not fields of
-    `cls` are ignored (a station reading a whole scenario file takes its own keys)."""
+def load_toml(cls: type[T], path: str | Path, ignore: Collection[str] = ()) -> T:
+    """Read a TOML file into dataclass `cls`; the top-level keys in `ignore` are skipped (a station
+    reading a whole scenario file skips the keys of the other station and of the offline engine)."""
     p = Path(path)
     try:
         with p.open("rb") as fh:
@@ -108,9 +113,7 @@ def load_toml(cls: type[T], path: str | Path, own_keys_only: bool = False) -> T:
         raise ConfigError(f"cannot read config {p}: {exc.strerror}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML: {exc}") from None
-    if own_keys_only:
-        names = {f.name for f in dataclasses.fields(cls)}
-        data = {k: v for k, v in data.items() if k in names}
+    data = {k: v for k, v in data.items() if k not in ignore}
     try:
         return from_mapping(cls, data)
     except ConfigError as exc:

@@ -52,6 +52,11 @@ class DriveScaling:
             raise ValueError(f"position_min_m must be < position_max_m, got {low} and {high}")
         if self.max_velocity_mps is not None and not self.max_velocity_mps > 0:
             raise ValueError(f"max_velocity_mps must be > 0, got {self.max_velocity_mps}")
+        reach = I32_MAX / self.increments_per_m  # the largest position (m) and speed (m/s) the drive's I32 hold
+        for name in ("position_min_m", "position_max_m", "max_velocity_mps"):
+            value = getattr(self, name)
+            if value is not None and not abs(value) <= reach:
+                raise ValueError(f"{name} must be within +-{reach:g} (the I32 range at increments_per_m), got {value}")
         if not 0 <= self.quick_stop_option <= 8:
             raise ValueError(f"quick_stop_option must be in 0..8, got {self.quick_stop_option}")
 

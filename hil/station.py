@@ -263,9 +263,9 @@ def station_main(
 
 
 def load_role_config(cls: type, path: str | None) -> Any:
-    """The role's config dataclass from a scenario file (its own keys), or the defaults."""
+    """The role's config dataclass from a scenario file (its own keys; `cls.OTHER_KEYS` skipped), or the defaults."""
     try:
-        return load_toml(cls, path, own_keys_only=True) if path else cls()
+        return load_toml(cls, path, ignore=cls.OTHER_KEYS) if path else cls()
     except ConfigError as exc:
         raise UsageError(f"--config: {exc}") from None
 

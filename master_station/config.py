@@ -8,7 +8,7 @@ configures `teleop simulate`, `teleop demo` and the station; a station takes its
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 from hil.plant import Impedance
 from hil.scaling import DriveScaling
@@ -33,6 +33,10 @@ def default_master_drive() -> DriveScaling:
 
 @dataclass(frozen=True)
 class MasterStationConfig:
+    OTHER_KEYS: ClassVar[frozenset[str]] = frozenset({  # scenario keys the master station does not take
+        "delay_ms", "duration_s", "warmup_s", "paper", "paper_step_s",
+        "slave_robot", "environment", "slave", "safe_hold", "slave_drive",
+    })  # fmt: skip
     rate_hz: float = 1000.0
     seed: int = 0
     operator: dict[str, Any] = field(default_factory=lambda: {"kind": "pulse"})
@@ -45,4 +49,8 @@ class MasterStationConfig:
     def __post_init__(self) -> None:
         if not self.rate_hz > 0:
             raise ValueError(f"rate_hz: must be > 0, got {self.rate_hz}")
+        if self.seed < 0:
+            raise ValueError(f"seed: must be >= 0, got {self.seed}")
+        if not self.force_noise_std_n >= 0:
+            raise ValueError(f"force_noise_std_n: must be >= 0, got {self.force_noise_std_n}")
         make_profile(self.operator)

@@ -76,8 +76,9 @@ class ChirpProfile:
     sweep_s: float = 20.0
 
     def __post_init__(self) -> None:
-        if self.f0_hz < 0 or self.f1_hz < 0:
-            raise ValueError("f0_hz and f1_hz must be >= 0")
+        for name in ("f0_hz", "f1_hz"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not self.sweep_s > 0:
             raise ValueError(f"sweep_s must be > 0, got {self.sweep_s}")
 

@@ -4,6 +4,7 @@ the emulated drive, the robot and the environment. Field names are those of a sc
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from hil.plant import Impedance
 from hil.scaling import DriveScaling
@@ -29,6 +30,10 @@ def default_slave_drive() -> DriveScaling:
 
 @dataclass(frozen=True)
 class SlaveStationConfig:
+    OTHER_KEYS: ClassVar[frozenset[str]] = frozenset({  # scenario keys the slave station does not take
+        "delay_ms", "duration_s", "warmup_s", "paper", "paper_step_s", "operator",
+        "master_device", "hand", "master", "master_drive",
+    })  # fmt: skip
     rate_hz: float = 1000.0
     seed: int = 0
     slave_robot: Impedance = field(default_factory=paper_robot)
@@ -43,3 +48,7 @@ class SlaveStationConfig:
     def __post_init__(self) -> None:
         if not self.rate_hz > 0:
             raise ValueError(f"rate_hz: must be > 0, got {self.rate_hz}")
+        if self.seed < 0:
+            raise ValueError(f"seed: must be >= 0, got {self.seed}")
+        if not self.force_noise_std_n >= 0:
+            raise ValueError(f"force_noise_std_n: must be >= 0, got {self.force_noise_std_n}")

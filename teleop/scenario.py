@@ -58,6 +58,8 @@ class Scenario:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
         if not self.warmup_s >= 0:
             raise ValueError(f"warmup_s: must be >= 0, got {self.warmup_s}")
+        if self.seed < 0:
+            raise ValueError(f"seed: must be >= 0, got {self.seed}")
         if not self.force_noise_std_n >= 0:
             raise ValueError(f"force_noise_std_n: must be >= 0, got {self.force_noise_std_n}")
         if self.wall_m is not None and not math.isfinite(self.wall_m):

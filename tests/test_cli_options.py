@@ -10,10 +10,7 @@ Most cases run in-process through each command's main(argv); a sample runs throu
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import os
-import signal
 import subprocess
 import sys
 from collections.abc import Callable
@@ -30,9 +27,8 @@ from netem import cli as netem_cli
 from slave_station import station as slave_station
 from teleop import cli as teleop_cli
 from teleop import drive_cmd
+from tests.cli_run import check_one_line, run_in_process
 
-# a case that does not fail (a missing check) must not hang the suite
-WATCHDOG_S = float(os.environ.get("CLI_WATCHDOG_S", 60))
 BIN = Path(sys.executable).parent
 
 
@@ -264,46 +260,6 @@ def prepare(tmp: Path) -> None:
     (tmp / "empty.asc").write_text("date Sun Dec 13 12:00:00.000 am 2026\nbase hex  timestamps absolute\n")
 
 
-class _Watchdog(Exception):
-    pass
-
-
-def run_in_process(cmd: Command, argv: list[str]) -> tuple[int, str]:
-    """Run the command's main(argv); return (exit code, stderr). Signal handlers are restored."""
-    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGALRM)}
-
-    def on_alarm(*_: object) -> None:
-        raise _Watchdog
-
-    err = io.StringIO()
-    signal.signal(signal.SIGALRM, on_alarm)
-    signal.setitimer(signal.ITIMER_REAL, WATCHDOG_S)
-    try:
-        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-            try:
-                code = cmd.main(argv)
-            except SystemExit as exc:
-                code = exc.code
-            except _Watchdog:
-                code = f"still running after {WATCHDOG_S:g} s"
-            except Exception as exc:  # a crash: reported as the case's failure, with what escaped
-                code = f"raised {type(exc).__name__}: {exc}"
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        for s, h in handlers.items():
-            signal.signal(s, h)
-    return code, err.getvalue()
-
-
-def check_one_line(code: object, stderr: str, names: list[str]) -> None:
-    """Exit code 2, one line on stderr, naming one of `names`."""
-    lines = [line for line in stderr.splitlines() if line.strip()]
-    assert "Traceback" not in stderr, stderr
-    assert code == 2, f"exit code {code!r}, stderr:\n{stderr}"
-    assert len(lines) == 1, f"{len(lines)} lines on stderr:\n{stderr}"
-    assert any(n in lines[0] for n in names), f"the error does not name {' or '.join(names)}: {lines[0]}"
-
-
 def names_of(action: argparse.Action, value: str | None, tmp: Path) -> list[str]:
     """What the error must name: the long flag; for a positional, its name or the value given."""
     if action.option_strings or value is None:
@@ -324,7 +280,7 @@ def test_bad_value_is_one_line_naming_the_option(case, tmp_path):
     cmd, action, _what, value = case
     prepare(tmp_path)
     argv = argv_for(cmd, action, value, tmp_path)
-    code, stderr = run_in_process(cmd, argv)
+    code, stderr = run_in_process(cmd.main, argv)
     check_one_line(code, stderr, names_of(action, value, tmp_path))
 
 
