@@ -118,6 +118,17 @@ def test_tls_refuses_a_listener_signed_by_another_ca(certs: Path, sessions: Sess
     assert links(client) == 0 and links(listener) == 0
 
 
+def test_name_check_refuses_an_address_the_certificate_does_not_name(certs: Path, sessions: Sessions) -> None:
+    """The certificates name 127.0.0.1, not 127.0.0.2 (also loopback): connecting there needs the name check off."""
+    ep = f"tls/127.0.0.2:{free_port()}"
+    listener = sessions.open("slave", listen=[ep], security=tls_server(certs, "slave"))
+    checked = sessions.open(connect=[ep], security=LinkSecurity(tls_ca=str(certs / "ca.pem")))
+    time.sleep(NO_LINK_WAIT_S)
+    assert links(checked) == 0
+    unchecked = sessions.open(connect=[ep], security=LinkSecurity(tls_ca=str(certs / "ca.pem"), verify_name=False))
+    assert wait_for(lambda: links(unchecked) == 1 and links(listener) == 1)
+
+
 def test_mtls_gives_no_link_without_a_valid_client_certificate(certs: Path, sessions: Sessions) -> None:
     ep = f"tls/127.0.0.1:{free_port()}"
     listener = sessions.open("slave", listen=[ep], security=mtls(certs, "slave"))
