@@ -35,7 +35,7 @@ def default_master_drive() -> DriveScaling:
 class MasterStationConfig:
     OTHER_KEYS: ClassVar[frozenset[str]] = frozenset({  # scenario keys the master station does not take
         "delay_ms", "duration_s", "warmup_s", "paper", "paper_step_s",
-        "slave_robot", "environment", "slave", "safe_hold", "slave_drive",
+        "slave_robot", "environment", "slave", "safe_hold", "slave_drive", "wall_m", "estimator",
     })  # fmt: skip
     rate_hz: float = 1000.0
     seed: int = 0

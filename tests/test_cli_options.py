@@ -117,6 +117,7 @@ BAD_VALUES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "can_interface": (("",), ("no-such-interface",)),
     "ifname": (("",), ("a" * 16, "a/b", "a b")),
     "user_name": (("",), ("a:b", "a\nb")),
+    "map_axes": (("delay_ms",), ("delay_ms,nosuch.field", "delay_ms,delay_ms")),
     "mechanisms": (("",), ("teleport", "direct,teleport")),
     "param": (("noequals", "slave.reaching.epsilon=abc"), ("nosuch.field=1", "slave.reaching.epsilon=-1")),
 }
@@ -154,6 +155,7 @@ OPTION_KINDS: dict[str, str] = {
     "--dev": "ifname",
     "--mechanisms": "mechanisms",
     "--param": "param",
+    "--map": "map_axes",
     "teleop sweep --delays-ms": "delay_list",
     "--seed": "seed",
     "--rt-priority": "rt_priority",

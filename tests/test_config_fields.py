@@ -61,8 +61,10 @@ SAMPLE_READERS = [
 ]  # fmt: skip
 
 # Numeric fields for which any finite value, negative included, is meaningful (everything else must
-# reject -1): the operator's force levels and the start time of its profile, the drives' position limits.
-ANY_SIGN = {"operator.amplitude_n", "operator.offset_n", "operator.start_s", "position_min_m", "position_max_m"}
+# reject -1): the operator's force levels and the start time of its profile, the drives' position limits,
+# the position of the environment's wall.
+ANY_SIGN = {"operator.amplitude_n", "operator.offset_n", "operator.start_s", "position_min_m", "position_max_m",
+            "wall_m"}  # fmt: skip
 # Out of range beyond the sign: a drive's limits past what its I32 objects hold at 1e6 increments/m.
 TOO_LARGE = {"position_min_m": 1e9, "position_max_m": 1e9, "max_velocity_mps": 1e9}
 
