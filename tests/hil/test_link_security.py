@@ -153,7 +153,7 @@ def test_user_password_gives_no_link_to_a_wrong_or_missing_password(certs: Path,
 
 
 class RawCounter:
-    """Counts the samples a session receives on a key, split by the sender's boot_id."""
+    """Counts the samples a session receives on a key (its own included), split by the sender's boot_id."""
 
     def __init__(self, session: zenoh.Session, key: str, legit_boot: int) -> None:
         self.legit = self.other = 0
@@ -189,7 +189,8 @@ def intrude(session: zenoh.Session, boot_id: int) -> None:
 def test_access_control_delivers_nothing_from_an_intruder(certs: Path, sessions: Sessions, intruder_cert: str) -> None:
     """mTLS + access control on both stations; an intruder with a valid certificate of another name, or
     with the slave's own certificate, connects to the listening slave and publishes both roles' states:
-    0 of N arrive, its liveliness tokens are not seen, while the master's samples still arrive."""
+    0 of N arrive, its liveliness tokens are not seen, it overhears nothing, while the master's and the
+    slave's samples still arrive."""
     ep = f"tls/127.0.0.1:{free_port()}"
     slave_s = sessions.open("slave", listen=[ep], security=mtls(certs, "slave", peer_cn="teleop-master"))
     slave = sessions.link(slave_s, "slave")
@@ -206,6 +207,7 @@ def test_access_control_delivers_nothing_from_an_intruder(certs: Path, sessions:
             )
     intruder = sessions.open(connect=[ep], security=mtls(certs, intruder_cert))
     assert wait_for(lambda: links(intruder) == 1), "the intruder has a valid certificate: it must get a link"
+    overheard = [RawCounter(intruder, wire.state_key(PREFIX, role), 0xBAD) for role in ("master", "slave")]
     intrude(intruder, boot_id=0xBAD)
     for k in range(1, N + 1):
         master.publish(MasterState(k * 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0))
@@ -214,6 +216,7 @@ def test_access_control_delivers_nothing_from_an_intruder(certs: Path, sessions:
     assert wait_for(lambda: at_slave.legit > 0 and at_master.legit > 0)
     time.sleep(0.2)
     assert at_slave.other == 0 and at_master.other == 0
+    assert all(c.other == 0 and c.legit == N for c in overheard)  # its own samples, nothing of the stations'
     assert wire.alive_key(PREFIX, "master", master.boot_id) in tokens  # the watch works: it sees the master's
     assert not any(t.endswith("/alive/00000bad") for t in tokens), tokens
     assert slave.state_inbox.peer_restarts == 0 and slave.peer_appeared == 1 and slave.peer_lost == 0
