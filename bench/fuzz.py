@@ -134,15 +134,23 @@ def fuzz_station_rx(role_name: str, n: int, seed: int) -> dict[str, Any]:
     inbox = link.state_inbox
     boots = [rng.randrange(1, 2**32)]  # the sender's incarnations, the current one last
     seq = {boots[0]: 0}
+    liveliness = fuzzer_session.liveliness()
+    token = liveliness.declare_token(wire.alive_key(prefix, peer, boots[0]))  # as a real peer does
+    while not link._peer_boot_alive(boots[0]) and time.monotonic() < deadline:
+        time.sleep(0.01)
     non_finite = controller_calls = raised = 0
     first_error: str | None = None
     fb = Feedback(0, 0.0, 0.0, 0.0, 0.0, 0x1237, State402.OPERATION_ENABLED, True)
     t0 = time.perf_counter()
     with Escapes() as escapes:
         for k in range(n):
-            if rng.random() < 0.002:  # the sender restarts: a new boot_id retires the one before
+            if rng.random() < 0.002:  # the sender restarts: a new boot_id (and token) retires the one before
                 boots.append(rng.randrange(1, 2**32))
                 seq[boots[-1]] = 0
+                token.undeclare()
+                token = liveliness.declare_token(wire.alive_key(prefix, peer, boots[-1]))
+                while not link._peer_boot_alive(boots[-1]) and time.monotonic() < deadline + 60.0:
+                    time.sleep(0.001)
             boot = boots[-1] if rng.random() < 0.97 or len(boots) == 1 else rng.choice(boots[:-1])  # or a replay
             seq[boot] = max(0, seq[boot] + rng.choice([1, 1, 1, 0, -1, 5]))
             payload = _valid_payload(rng, peer, boot, seq[boot])
@@ -166,6 +174,7 @@ def fuzz_station_rx(role_name: str, n: int, seed: int) -> dict[str, Any]:
         seconds = time.perf_counter() - t0
     counted = inbox.accepted + inbox.dropped_total
     link.close()
+    token.undeclare()
     pub.undeclare()
     fuzzer_session.close()
     station_session.close()

@@ -12,6 +12,12 @@ rule per sender incarnation (boot_id): within one boot_id, seq must increase (el
 payloads from a retired boot_id are `stale_boot`. Accepted messages replace the inbox's `newest`
 (a single reference assignment: the control thread reads it without a lock and never blocks).
 
+Two rules keep one stray or corrupted payload from silencing the real sender (bench/fuzz.py found
+both): a link accepts a new boot_id only while the peer's liveliness token for it is present (else
+`unknown_boot`; a random boot_id would retire the real incarnation), and after RESYNC_AFTER
+payloads of the current incarnation in a row were all `old_seq`, the next one is accepted and
+becomes the sequence's new reference (`seq_resyncs`; a huge seq had raised the bar past the sender).
+
 A receive-side hook (e.g. a netem playout buffer) can sit between Zenoh's callback and the
 inbox: `intercept(deliver) -> push`, where Zenoh calls `push(payload, received_ns)` and the hook
 later calls `deliver(payload)`. The link does not own the hook: close it after the link.
@@ -36,9 +42,10 @@ DeliverFn = Callable[[bytes], None]
 PushFn = Callable[[bytes, int], None]
 Intercept = Callable[[DeliverFn], PushFn]
 
-LINK_REASONS = ("old_seq", "repeated_seq", "stale_boot")
+LINK_REASONS = ("old_seq", "repeated_seq", "stale_boot", "unknown_boot")
 DROP_REASONS: tuple[str, ...] = tuple(r.value for r in wire.Reason) + LINK_REASONS
 _RETIRED_BOOTS = 8
+RESYNC_AFTER = 50  # consecutive old_seq payloads of the current incarnation before the sequence re-syncs
 
 
 def new_boot_id() -> int:
@@ -109,13 +116,18 @@ class DelayStats:
 
 
 class Inbox:
-    """Validates payloads of one message type from one peer and keeps the newest valid one."""
+    """Validates payloads of one message type from one peer and keeps the newest valid one.
 
-    def __init__(self, expected_type: int) -> None:
+    boot_known(boot_id): whether a new boot_id may be accepted (None: any)."""
+
+    def __init__(self, expected_type: int, boot_known: Callable[[int], bool] | None = None) -> None:
         self.expected_type = expected_type
+        self._boot_known = boot_known
         self.newest: Received | None = None
         self.accepted = 0
         self.peer_restarts = 0  # new boot_id seen after a first one
+        self.seq_resyncs = 0  # sequence reference reset after RESYNC_AFTER old_seq in a row
+        self._old_streak = 0
         self.delays = DelayStats()  # of every accepted message
         self.dropped: dict[str, int] = dict.fromkeys(DROP_REASONS, 0)
         self._boot: int | None = None
@@ -148,22 +160,32 @@ class Inbox:
     def _check_seq(self, boot: int, seq: int) -> str | None:
         if boot == self._boot:
             if seq < self._last_seq:
-                return "old_seq"
-            if seq == self._last_seq:
+                self._old_streak += 1
+                if self._old_streak <= RESYNC_AFTER:
+                    return "old_seq"
+                self.seq_resyncs += 1
+            elif seq == self._last_seq:
                 return "repeated_seq"
+            self._old_streak = 0
         elif boot in self._retired:
             return "stale_boot"
+        elif self._boot_known is not None and not self._boot_known(boot):
+            return "unknown_boot"
         else:
             if self._boot is not None:
                 self._retired.append(self._boot)
                 self.peer_restarts += 1
             self._boot = boot
+            self._old_streak = 0
         self._last_seq = seq
         return None
 
     def counters(self) -> dict[str, int]:
-        """accepted, peer_restarts, dropped_total and one `dropped_<reason>` per reason."""
-        out = {"accepted": self.accepted, "peer_restarts": self.peer_restarts, "dropped_total": self.dropped_total}
+        """accepted, peer_restarts, seq_resyncs, dropped_total and one `dropped_<reason>` per reason."""
+        out = {
+            "accepted": self.accepted, "peer_restarts": self.peer_restarts, "seq_resyncs": self.seq_resyncs,
+            "dropped_total": self.dropped_total,
+        }  # fmt: skip
         out.update({f"dropped_{r}": n for r, n in self.dropped.items()})
         return out
 
@@ -197,8 +219,8 @@ class PeerLink:
             else (wire.MSG_SLAVE_STATE, wire.MSG_MASTER_STATE)
         )  # fmt: skip
         self._own_type = own_type
-        self.state_inbox = Inbox(peer_type)
-        self.status_inbox = Inbox(wire.MSG_STATUS)
+        self.state_inbox = Inbox(peer_type, self._peer_boot_alive)
+        self.status_inbox = Inbox(wire.MSG_STATUS, self._peer_boot_alive)
         self.peer_alive = False
         self._peer_tokens: set[str] = set()
         self.peer_appeared = 0  # liveliness token of the peer appeared (events)
@@ -234,6 +256,10 @@ class PeerLink:
         )
         self._closers.append(alive_sub.undeclare)
         self._closed = False
+
+    def _peer_boot_alive(self, boot_id: int) -> bool:
+        """The peer's liveliness token for this incarnation is present."""
+        return wire.alive_key(self.peer_prefix, self.peer, boot_id) in self._peer_tokens
 
     @property
     def peer_seen(self) -> bool:

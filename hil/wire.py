@@ -13,9 +13,11 @@ layout depends on the message type. Header (offset, type, field):
 Key expressions: `<prefix>/<role>/state`, `<prefix>/<role>/status`, and the liveliness token
 `<prefix>/<role>/alive/<boot_id as 8 hex digits>`, with role `master` or `slave` and prefix e.g. `teleop/<run-id>`.
 
-Decoding is strict: a wrong size, magic, version or type, or a non-finite float raises WireError
-with a `reason` (a `Reason` member). Header fields are keyword-only with default 0 in the message
-classes: a station builds the body and `encode` (or the link) stamps boot_id, seq and send time.
+Decoding is strict: a wrong size, magic, version or type, a non-finite float, or a float beyond
+MAX_ABS_VALUE (no position, velocity, force or time of this system comes near it; a controller fed
+1e300 overflows) raises WireError with a `reason` (a `Reason` member). Header fields are
+keyword-only with default 0 in the message classes: a station builds the body and `encode` (or the
+link) stamps boot_id, seq and send time.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ SEND_TIME_OFFSET = 16
 _SEND_TIME = struct.Struct("<q")
 _U32_MAX = 0xFFFF_FFFF
 
+MAX_ABS_VALUE = 1e9  # largest magnitude of a float in a message (m, m/s, N, s: 31 years of station time)
 ROLES = ("master", "slave")
 DEFAULT_PREFIX = "teleop/default"
 
@@ -57,6 +60,7 @@ class Reason(StrEnum):
     VERSION = "version"
     TYPE = "type"
     NON_FINITE = "non_finite"
+    OUT_OF_RANGE = "out_of_range"
 
 
 class WireError(ValueError):
@@ -246,6 +250,8 @@ def decode(payload: bytes | bytearray | memoryview, expected_type: int | None = 
     for v in body[: cls.N_FLOATS]:
         if not math.isfinite(v):
             raise WireError(Reason.NON_FINITE, f"non-finite value {v} in {cls.__name__}")
+        if abs(v) > MAX_ABS_VALUE:
+            raise WireError(Reason.OUT_OF_RANGE, f"value {v} beyond {MAX_ABS_VALUE:g} in {cls.__name__}")
     return cls(*body, boot_id=header.boot_id, seq=header.seq, send_time_ns=header.send_time_ns)
 
 

@@ -112,6 +112,9 @@ def test_every_drop_reason_is_counted(pair: Pair) -> None:
     raw = pair.master_session.declare_publisher(wire.state_key(PREFIX, "master"))
     assert wait_for(lambda: raw.matching_status.matching)
     boot = 77
+    token = pair.master_session.liveliness().declare_token(wire.alive_key(PREFIX, "master", boot))
+    assert wait_for(lambda: slave._peer_boot_alive(boot))
+    unknown = wire.encode(master_state(5), boot_id=78, seq=1, send_time_ns=0)  # no token: not an incarnation
     good = wire.encode(master_state(1), boot_id=boot, seq=10, send_time_ns=time.time_ns())
     bad_version = good[:2] + bytes([wire.WIRE_VERSION + 1]) + good[3:]
     non_finite = wire.encode(MasterState(0, math.nan, 0, 0, 0, 0), boot_id=boot, seq=11, send_time_ns=0)
@@ -123,9 +126,15 @@ def test_every_drop_reason_is_counted(pair: Pair) -> None:
     raw.put(good)  # repeated seq
     raw.put(old)  # old seq
     raw.put(newer)  # accepted
-    expected = {"size": 3, "magic": 1, "version": 1, "type": 1, "non_finite": 1, "repeated_seq": 1, "old_seq": 1}
-    assert wait_for(lambda: slave.state_inbox.accepted + slave.state_inbox.dropped_total == 11)
+    raw.put(unknown)  # dropped, and boot 77 stays the master's incarnation
+    raw.put(wire.encode(MasterState(0, 2e9, 0, 0, 0, 0), boot_id=boot, seq=12, send_time_ns=0))  # out of range
+    expected = {
+        "size": 3, "magic": 1, "version": 1, "type": 1, "non_finite": 1, "repeated_seq": 1, "old_seq": 1,
+        "unknown_boot": 1, "out_of_range": 1,
+    }  # fmt: skip
+    assert wait_for(lambda: slave.state_inbox.accepted + slave.state_inbox.dropped_total == 13)
     raw.undeclare()
+    token.undeclare()
     assert slave.state_inbox.accepted == 2
     assert slave.state_inbox.dropped == {r: expected.get(r, 0) for r in DROP_REASONS}
     got = slave.take()

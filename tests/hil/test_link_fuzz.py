@@ -8,7 +8,7 @@ import random
 import struct
 
 from hil import wire
-from hil.link import Inbox
+from hil.link import RESYNC_AFTER, Inbox
 
 
 def valid(rng: random.Random, boot: int, seq: int) -> bytes:
@@ -53,6 +53,35 @@ def test_ten_thousand_random_and_mutated_payloads():
             assert all(math.isfinite(v) for v in (msg.t_s, msg.x_m, msg.dx_m, msg.f_h, msg.u_m, msg.s_m))
     counters = inbox.counters()
     assert counters["accepted"] + counters["dropped_total"] == n
-    assert counters["accepted"] > 500 and counters["dropped_total"] > 5000
-    for reason in ("size", "magic", "non_finite", "old_seq", "repeated_seq"):
+    assert counters["accepted"] > 300 and counters["dropped_total"] > 5000
+    for reason in ("size", "magic", "non_finite", "out_of_range", "old_seq", "repeated_seq"):
         assert counters[f"dropped_{reason}"] > 0, reason
+
+
+def test_a_corrupted_huge_seq_does_not_silence_the_sender():
+    """One payload of the sender's incarnation with a seq far ahead (a flipped byte) would make every real
+    payload after it `old_seq`; after RESYNC_AFTER of those in a row the inbox follows the sender again."""
+    inbox = Inbox(wire.MSG_MASTER_STATE)
+    rng = random.Random(3)
+    for seq in range(1, 11):
+        inbox.deliver(valid(rng, 5, seq))
+    inbox.deliver(valid(rng, 5, 2**40))  # corrupted seq, accepted: it is well formed
+    for seq in range(11, 11 + RESYNC_AFTER + 10):
+        inbox.deliver(valid(rng, 5, seq))
+    assert inbox.dropped["old_seq"] == RESYNC_AFTER and inbox.seq_resyncs == 1
+    assert inbox.newest is not None and inbox.newest.msg.seq == 10 + RESYNC_AFTER + 10
+    inbox.deliver(valid(rng, 5, 3))  # an ordinary late payload is still old
+    assert inbox.dropped["old_seq"] == RESYNC_AFTER + 1
+
+
+def test_a_new_boot_id_needs_the_peers_token():
+    known = {5}
+    inbox = Inbox(wire.MSG_MASTER_STATE, boot_known=known.__contains__)
+    rng = random.Random(4)
+    inbox.deliver(valid(rng, 5, 1))
+    inbox.deliver(valid(rng, 6, 1))  # a boot_id without a liveliness token: not a restart
+    inbox.deliver(valid(rng, 5, 2))
+    assert inbox.accepted == 2 and inbox.dropped["unknown_boot"] == 1 and inbox.peer_restarts == 0
+    known.add(6)
+    inbox.deliver(valid(rng, 6, 1))
+    assert inbox.peer_restarts == 1 and inbox.newest is not None and inbox.newest.msg.boot_id == 6

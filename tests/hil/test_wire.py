@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from hil import wire
 from hil.wire import MasterState, Reason, SlaveState, Status, WireError
 
-finite = st.floats(allow_nan=False, allow_infinity=False)
+finite = st.floats(min_value=-wire.MAX_ABS_VALUE, max_value=wire.MAX_ABS_VALUE)  # what decode accepts
 u32 = st.integers(0, 2**32 - 1)
 u64 = st.integers(0, 2**64 - 1)
 i64 = st.integers(-(2**63), 2**63 - 1)
@@ -92,6 +92,8 @@ def test_strict_decoding_reasons() -> None:
             assert _reason(MasterState(*body).pack()) == Reason.NON_FINITE
     assert _reason(Status(math.nan).pack()) == Reason.NON_FINITE
     assert _reason(SlaveState(1, 2, 3, 4, math.inf, 6).pack()) == Reason.NON_FINITE
+    assert _reason(SlaveState(1, 2, 3, 1e300, 5, 6).pack()) == Reason.OUT_OF_RANGE  # finite, but overflows a controller
+    assert _reason(MasterState(-1.5e9, 0, 0, 0, 0, 0).pack()) == Reason.OUT_OF_RANGE
 
 
 def test_send_time_needs_a_header() -> None:
