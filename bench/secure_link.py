@@ -5,7 +5,9 @@ In each of --rounds rounds, for each mode in turn (interleaved, so that a changi
 every mode alike): a listening process (the slave's side) starts and a connecting session (the master's)
 opens; open_ms is from calling zenoh.open until the link exists (`info.peers_zid()` non-empty). Then the
 master publishes --samples/--rounds master states (72 B, express, REAL_TIME, as hil.link does) at --rate;
-the listener takes each one's one-way delay (its wall clock minus the send_time_ns in the payload).
+the listener takes each one's one-way delay (its wall clock minus the send_time_ns in the payload). CPU time
+of both processes (all their threads, zenoh's included) per sample is less sensitive to a loaded machine than
+the delays.
 Certificates are made by scripts/make_certs.sh into a temporary directory.
 
 Usage: .venv/bin/python bench/secure_link.py [--samples 5000] [--rate 1000] [--rounds 5] [--modes tcp,tls,...]
@@ -72,15 +74,18 @@ def serve(args: argparse.Namespace) -> None:
 
     sub = session.declare_subscriber(wire.state_key(PREFIX, "master"), on_sample)
     print("ready", flush=True)
+    cpu0 = time.process_time()
     sys.stdin.readline()  # the bench writes a line when it has finished publishing
+    cpu_s = time.process_time() - cpu0
     time.sleep(0.3)
     sub.undeclare()
     session.close()
-    print(json.dumps(delays), flush=True)
+    print(json.dumps({"delays_ms": delays, "cpu_s": cpu_s}), flush=True)
 
 
-def one_round(mode: str, certs: Path, args: argparse.Namespace) -> tuple[float, list[float]]:
-    """Start a listener, open a connecting session: (open time in ms, one-way delays in ms of --samples)."""
+def one_round(mode: str, certs: Path, args: argparse.Namespace) -> tuple[float, list[float], float, float]:
+    """Start a listener, open a connecting session, publish: open time (ms), one-way delays (ms), CPU time (s)
+    of the publishing process while it published and of the listening process while it received."""
     ep = f"{'tls' if 'tls' in mode else 'tcp'}/127.0.0.1:{free_port()}"
     child = subprocess.Popen(
         [sys.executable, __file__, "--serve", mode, "--endpoint", ep, "--certs", str(certs)],
@@ -96,12 +101,15 @@ def one_round(mode: str, certs: Path, args: argparse.Namespace) -> tuple[float, 
             raise SystemExit(f"secure_link: no {mode} link after 20 s")
         time.sleep(0.0005)
     open_ms = (time.perf_counter() - t0) * 1e3
+    cpu0 = time.process_time()
     publish(session, args)
+    publisher_cpu_s = time.process_time() - cpu0
     session.close()
     child.stdin.write("done\n")
     child.stdin.flush()
     out, _ = child.communicate(timeout=60)
-    return open_ms, json.loads(out.strip().splitlines()[-1])
+    got = json.loads(out.strip().splitlines()[-1])
+    return open_ms, got["delays_ms"], publisher_cpu_s, got["cpu_s"]
 
 
 def publish(session: zenoh.Session, args: argparse.Namespace) -> None:
@@ -119,7 +127,7 @@ def publish(session: zenoh.Session, args: argparse.Namespace) -> None:
         pub.put(wire.encode(MasterState(k * period, 0, 0, 0, 0, 0), boot_id=7, seq=k, send_time_ns=time.time_ns()))
         next_t += period
         while (left := next_t - time.perf_counter()) > 0:
-            time.sleep(left if left > 2e-4 else 0)
+            time.sleep(left)  # no spinning: the CPU figures are the link's work
     pub.undeclare()
 
 
@@ -152,16 +160,22 @@ def main() -> None:
         modes = args.modes.split(",")
         opens: dict[str, list[float]] = {m: [] for m in modes}
         delays: dict[str, list[float]] = {m: [] for m in modes}
+        cpu: dict[str, list[float]] = {m: [0.0, 0.0] for m in modes}  # publisher, listener (s)
         for _ in range(args.rounds):  # modes interleaved: a changing load weighs on all of them alike
             for mode in modes:
-                open_ms, d = one_round(mode, certs, args)
+                open_ms, d, pub_cpu, sub_cpu = one_round(mode, certs, args)
                 opens[mode].append(open_ms)
                 delays[mode].extend(d)
+                cpu[mode][0] += pub_cpu
+                cpu[mode][1] += sub_cpu
     out: dict[str, object] = {"samples": args.samples, "rounds": args.rounds, "rate_hz": args.rate, "payload_bytes": 72}
     for mode in modes:
         out[mode] = {
             "open_ms": summary(np.array(opens[mode])), "received": len(delays[mode]),
             "one_way_ms": summary(np.array(delays[mode])),
+            # process CPU per sample (us): the Python side plus zenoh's threads (TLS records, access control)
+            "publisher_cpu_us_per_sample": round(cpu[mode][0] / args.samples * 1e6, 1),
+            "listener_cpu_us_per_sample": round(cpu[mode][1] / args.samples * 1e6, 1),
         }  # fmt: skip
     print(json.dumps(out, indent=1))
 
