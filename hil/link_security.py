@@ -90,7 +90,7 @@ class LinkSecurity:
 
     tls_ca: str | None = None  # CA certificate (PEM) that signs the peers' certificates
     tls_cert: str | None = None  # own certificate (PEM), presented when listening and, with mtls, connecting
-    tls_key: str | None = None  # own private key (PEM, PKCS#8 or SEC1/PKCS#1)
+    tls_key: str | None = None  # own private key (PEM)
     mtls: bool = False  # require a certificate from the other side, and present ours when connecting
     verify_name: bool = True  # check that the listener's certificate names the host we connect to
     user: str | None = None  # user name presented when connecting
@@ -117,14 +117,14 @@ class LinkSecurity:
             raise UsageError("--tls-cert and --tls-key go together")
         if self.mtls and (self.tls_ca is None or self.tls_cert is None):
             raise UsageError("--mtls needs --tls-ca, --tls-cert and --tls-key")
-        if self.peer_cn is not None and not self.mtls:
-            raise UsageError("--peer-cn needs --mtls (without it the peer presents no certificate)")
-        if self.peer_user is not None and self.user_dictionary is None:
-            raise UsageError("--peer-user needs --user-dictionary (only a listener checks user names)")
         if (self.user is None) != (self.password is None):
             missing = "--user" if self.user is None else f"--password-file (or ${PASSWORD_ENV})"
             raise UsageError(f"a user name and a password go together: {missing} is missing")
-        if config_file is None:
+        if config_file is None:  # a config file may set mTLS, the dictionary and TLS files itself
+            if self.peer_cn is not None and not self.mtls:
+                raise UsageError("--peer-cn needs --mtls (without it the peer presents no certificate)")
+            if self.peer_user is not None and self.user_dictionary is None:
+                raise UsageError("--peer-user needs --user-dictionary (only a listener checks user names)")
             for e in connect:
                 if e.startswith("tls/") and self.tls_ca is None:
                     raise UsageError(f"--connect {e} needs --tls-ca")

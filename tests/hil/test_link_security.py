@@ -279,6 +279,10 @@ def test_combinations_that_cannot_work_are_refused(security: LinkSecurity, match
         security.check(["tls/127.0.0.1:2"], ["tls/127.0.0.1:1"], None)
 
 
+def test_a_config_file_may_supply_mtls_and_the_dictionary() -> None:
+    LinkSecurity(peer_cn="teleop-master", peer_user="teleop-master").check(["tls/127.0.0.1:2"], [], "file.json5")
+
+
 EXAMPLES = ROOT / "examples" / "zenoh"
 
 
