@@ -7,15 +7,19 @@ from collections.abc import Callable
 
 from hil.can402.protocol import SdoAbort, SdoAbortCode
 
+MAX_UPLOAD_BYTES = 65536  # a server that keeps sending segments past this is aborted
+
 
 class SdoClient:
-    """request(data) sends an 8-byte SDO request and returns the server's 8-byte response."""
+    """request(data) sends an 8-byte SDO request and returns the server's 8-byte response.
+
+    Whatever the server answers, a transfer ends in a value or an SdoAbort (never another exception)."""
 
     def __init__(self, request: Callable[[bytes], bytes]) -> None:
         self._request = request
 
     def _exchange(self, data: bytes, index: int, subindex: int) -> bytes:
-        response = self._request(data)
+        response = bytes(self._request(data)).ljust(8, b"\0")  # a short response reads as zeros
         if response[0] == 0x80:
             raise SdoAbort(struct.unpack_from("<I", response, 4)[0], index, subindex)
         return response
@@ -39,6 +43,8 @@ class SdoClient:
             toggle ^= 1
             if r[0] & 0x01:
                 break
+            if len(data) > MAX_UPLOAD_BYTES:
+                raise SdoAbort(SdoAbortCode.LENGTH_HIGH, index, subindex)
         if size is not None and size != len(data):
             raise SdoAbort(SdoAbortCode.LENGTH_MISMATCH, index, subindex)
         return bytes(data)
@@ -62,7 +68,10 @@ class SdoClient:
 
     def read(self, index: int, subindex: int, fmt: str) -> int:
         """Read a numeric object with struct format fmt (e.g. 'H', 'i')."""
-        return struct.unpack("<" + fmt, self.upload(index, subindex))[0]
+        data = self.upload(index, subindex)
+        if len(data) != struct.calcsize("<" + fmt):
+            raise SdoAbort(SdoAbortCode.LENGTH_MISMATCH, index, subindex)
+        return struct.unpack("<" + fmt, data)[0]
 
     def write(self, index: int, subindex: int, value: int, fmt: str) -> None:
         """Write a numeric object with struct format fmt."""

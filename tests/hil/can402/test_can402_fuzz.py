@@ -7,6 +7,7 @@ torque command on the bus is never the image of a NaN or an infinity. bench/fuzz
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import struct
@@ -20,8 +21,8 @@ from hypothesis import strategies as st
 from hil.can402 import DriveClient, EmulatedDrive
 from hil.can402.client import RX_OUTCOMES
 from hil.can402.drive import FRAME_OUTCOMES, Cia402Drive
-from hil.can402.protocol import NmtCommand, State402
-from hil.can402.sdo_client import SdoClient
+from hil.can402.protocol import NmtCommand, SdoAbort, State402
+from hil.can402.sdo_client import MAX_UPLOAD_BYTES, SdoClient
 from teleop.drive_cmd import build_axis
 
 NODE = 5
@@ -209,3 +210,20 @@ def test_client_takes_any_frames_and_torque(client_rig: _ClientRig, cycles) -> N
     rig.observe()
     assert sum(c.rx_counts.values()) == rig.observed
     assert set(c.rx_counts) == set(RX_OUTCOMES)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.binary(min_size=0, max_size=8), min_size=1, max_size=12), st.sampled_from(["B", "H", "i", "I"]))
+def test_sdo_client_takes_any_responses(responses: list[bytes], fmt: str) -> None:
+    """A server answering garbage (short, wrong command, toggles, endless segments) ends every transfer in a
+    value of the right type or an SdoAbort: never struct.error or IndexError out of DriveClient.setup()."""
+    answers = itertools.cycle(responses)
+    sdo = SdoClient(lambda request: next(answers))
+    with contextlib.suppress(SdoAbort):
+        assert isinstance(sdo.read(0x1000, 0, fmt), int)
+    with contextlib.suppress(SdoAbort):
+        sdo.write(0x6040, 0, 6, "H")
+    with contextlib.suppress(SdoAbort):
+        sdo.download(0x1008, 0, b"0123456789")  # segmented
+    with contextlib.suppress(SdoAbort):
+        assert len(sdo.upload(0x1008, 0)) <= MAX_UPLOAD_BYTES + 7
