@@ -19,6 +19,27 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+CONTROLLERS = ("paper", "pp", "pf", "wave")
+"""The bilateral schemes: the paper's (sliding mode impedance master, terminal sliding mode slave),
+position-position PD, position-force (direct force reflection), wave variables (Niemeyer-Slotine)."""
+
+
+def check_controller(name: str, field: str = "controller") -> str:
+    """`name` if it is one of CONTROLLERS, else ValueError naming `field`."""
+    if name not in CONTROLLERS:
+        raise ValueError(f"{field}: must be one of {', '.join(CONTROLLERS)}, got {name!r}")
+    return name
+
+
+@dataclass(frozen=True, slots=True)
+class BilateralCommand:
+    """What a baseline controller commands: u_n (N), s its position error (m), wave the wave variable to
+    send (sqrt(W); 0 when the scheme has none)."""
+
+    u_n: float
+    s: float
+    wave: float = 0.0
+
 
 @dataclass(frozen=True, slots=True)
 class ImpedanceModel:

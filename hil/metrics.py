@@ -4,6 +4,12 @@ Tracking (eq. 39) e_p = x_m(t-T) - x_s(t) and transparency (eq. 40) e_f = f_h(t-
 measured after T + warmup, when the slave has had the master's data for `warmup_s`. Control effort
 is the RMS of u; chattering is the RMS of u minus its 10 ms centred moving average (N): near zero for
 a smooth control signal, large when the switching term flips from sample to sample.
+
+A loop that has lost stability behind torque-limited drives does not diverge: it settles into a limit
+cycle bounded by the drives' maximum torque. A run whose command is at or beyond a drive's limit for
+more than SATURATION_LIMIT_FRACTION of the measured window counts as unstable (`limit_cycle`). In real
+time the threshold is REALTIME_SATURATION_LIMIT_FRACTION: a loaded host's overruns alone were measured
+to put the paper's slave at its limit 2.5% of the time (teleop demo --mode playout, tests running beside).
 """
 
 from __future__ import annotations
@@ -11,6 +17,8 @@ from __future__ import annotations
 import numpy as np
 
 DIVERGENCE_POSITION_M = 10.0
+SATURATION_LIMIT_FRACTION = 0.05
+REALTIME_SATURATION_LIMIT_FRACTION = 0.25
 
 
 def _rms(a: np.ndarray) -> float:
@@ -56,4 +64,18 @@ def instability(columns: dict[str, np.ndarray]) -> str | None:
     for name in ("x_m", "x_s"):
         if name in columns and _max_abs(columns[name]) > DIVERGENCE_POSITION_M:
             return f"{name} diverged beyond {DIVERGENCE_POSITION_M} m"
+    return None
+
+
+def saturation_metrics(side: str, u: np.ndarray, limit_n: float) -> dict[str, float]:
+    """The fraction of samples (0..1) in which side's command u (N) is at or beyond the drive's limit (N)."""
+    return {f"{side}_saturation_fraction": float(np.mean(np.abs(u) >= limit_n)) if u.size else 0.0}
+
+
+def limit_cycle(metrics: dict[str, float], threshold: float = SATURATION_LIMIT_FRACTION) -> str | None:
+    """Why the `*_saturation_fraction` metrics say the loop is in a limit cycle (above `threshold`), or None."""
+    for side in ("master", "slave"):
+        fraction = metrics.get(f"{side}_saturation_fraction", 0.0)
+        if fraction > threshold:
+            return f"limit cycle: {side} torque at the drive's limit {100 * fraction:.0f}% of the time"
     return None

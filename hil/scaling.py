@@ -70,6 +70,11 @@ class DriveScaling:
             I32_MAX if high is None else self.position_counts(high),
         )
 
+    @property
+    def max_force_n(self) -> float:
+        """The largest force (N) the drive applies: 0x6072 max torque."""
+        return self.max_torque_permille * self.rated_force_n / 1000.0
+
     # SI -> drive integers
     def position_counts(self, position_m: float) -> int:
         return _clamp(round(position_m * self.increments_per_m), I32_MAX)

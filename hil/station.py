@@ -10,7 +10,9 @@ to zero, disables the drive, closes the link and the session and flushes the tra
 Start-up and exit codes: 0 after a normal run; 2 for bad options; 3 when the peer was not seen
 within --peer-timeout; 4 when the drive could not be enabled; 5 when the drive was lost while
 running (no heartbeat for DRIVE_LOST_HEARTBEATS of its periods and no answer to the last 10 SYNCs:
-the station sends zero torque and disable voltage, stops its loop and exits, so its peer sees it gone).
+the station sends zero torque and disable voltage, stops its loop and exits, so its peer sees it gone);
+6 when the peer runs another bilateral controller (the role's cycle raises PeerMismatch: the station
+logs it, zeroes the torque and stops).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from typing import Any, Protocol
 
 import can
 
+from hil.bilateral import CONTROLLERS
 from hil.can402.client import DriveClient, Feedback
 from hil.can402.host import EmulatedDrive
 from hil.cli_errors import (
@@ -50,15 +53,31 @@ from hil.record import TraceWriter
 from hil.rerun_log import RerunSink, TeeSink
 from hil.scaling import DriveScaling
 from hil.servo import ServoAxis
-from hil.wire import DEFAULT_PREFIX
+from hil.wire import CONTROLLER_CODES, DEFAULT_PREFIX
 from hil.zenoh_session import endpoint_arg, open_session
 
 SPIN_US = 50.0  # measured: 100 us busy-waits of three processes on 2 cores delay each other's wake-ups
 EXIT_NO_PEER = 3
 EXIT_DRIVE = 4
 EXIT_DRIVE_LOST = 5
+EXIT_PEER_MISMATCH = 6
 DRIVE_HEARTBEAT_S = 0.1  # the drive's producer heartbeat period (0x1017) the station sets
 DRIVE_LOST_HEARTBEATS = 3  # heartbeat periods without one before the drive counts as lost
+
+
+class PeerMismatch(Exception):
+    """The peer's messages say it runs another controller than this station: the pair cannot work."""
+
+
+def check_peer_controller(own: str, peer: str, peer_code: int) -> None:
+    """Raise PeerMismatch unless the peer's controller code (wire.CONTROLLER_CODES) is this station's."""
+    if peer_code == CONTROLLER_CODES[own]:
+        return
+    names = {code: name for name, code in CONTROLLER_CODES.items()}
+    theirs = repr(names[peer_code]) if peer_code in names else f"unknown (code {peer_code})"
+    raise PeerMismatch(
+        f"the {peer} runs controller {theirs}, this station runs {own!r}: start both with the same --controller"
+    )
 
 
 class ReceiveHook(Protocol):
@@ -83,7 +102,8 @@ class StationRole(Protocol):
         """The emulated drive's physics (used only when the station hosts its own drive)."""
 
     def cycle(self, t_s: float, fb: Feedback, link: PeerLink, now_mono_ns: int) -> tuple[float, Sequence[float]]:
-        """One control period: return the torque to command (N) and the trace row."""
+        """One control period: return the torque to command (N) and the trace row; raise PeerMismatch if
+        the peer runs another controller."""
 
     def summary(self) -> dict[str, Any]:
         """Role counters and figures for the summary file."""
@@ -92,6 +112,7 @@ class StationRole(Protocol):
 @dataclass
 class StationOptions:
     rate_hz: float
+    controller: str | None
     duration_s: float | None
     can_interface: str
     can_channel: str
@@ -118,6 +139,8 @@ def build_parser(role: str) -> OneLineArgumentParser:
     p = OneLineArgumentParser(prog=f"{role}-station", description=f"The {role} station of the teleoperation HIL.")
     p.add_argument("--config", metavar="FILE", help="scenario TOML; the station takes its own keys")
     p.add_argument("--rate", type=positive_float, metavar="HZ", help="control rate (default: config or 1000)")
+    p.add_argument("--controller", choices=CONTROLLERS, help="bilateral scheme (default: config or paper); "
+                   "both stations must run the same")  # fmt: skip
     p.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds (default: run)")
     p.add_argument(
         "--can-interface", type=can_interface, default="inproc",
@@ -170,6 +193,7 @@ def parse_options(role: str, argv: Sequence[str] | None) -> tuple[StationOptions
         build_parser(role).error(str(exc))
     opts = StationOptions(
         rate_hz=args.rate or 0.0,
+        controller=args.controller,
         duration_s=args.duration,
         can_interface=args.can_interface,
         can_channel=args.can_channel or f"{role}-drive-{id(args):x}",
@@ -256,6 +280,8 @@ def station_main(
         config = load_role_config(config_cls, opts.config)
         if opts.rate_hz:
             config = dataclasses.replace(config, rate_hz=opts.rate_hz)
+        if opts.controller:
+            config = dataclasses.replace(config, controller=opts.controller)
         return run_station(opts, make_role(config), receive_hook(opts.playout_delay_ms))
     except UsageError as exc:
         sys.stderr.write(f"{role}-station: error: {exc}\n")
@@ -316,12 +342,7 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
         deadline = time.monotonic() + opts.peer_timeout_s
         while not link.peer_seen and not stop.is_set():
             if time.monotonic() > deadline:
-                links = len(list(session.info.peers_zid()))
-                why = (
-                    f"linked to {links} Zenoh peer(s) but none is the {link.peer} (access control, or another --prefix)"
-                    if links else "no Zenoh link (nothing there, or our certificate or password refused)"
-                )  # fmt: skip
-                _log(role.role, f"the {link.peer} was not seen within {opts.peer_timeout_s:g} s: {why}")
+                _log(role.role, f"the {link.peer} was not seen within {opts.peer_timeout_s:g} s")
                 code = EXIT_NO_PEER
                 return code
             stop.wait(0.01)
@@ -341,6 +362,8 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
         summary.update(_run_loop(opts, role, client, link, loop_holder, stop))
         if client.drive_lost:
             code = EXIT_DRIVE_LOST
+        elif "peer_mismatch" in summary:
+            code = EXIT_PEER_MISMATCH
     finally:
         if client is not None:
             try:
@@ -360,7 +383,6 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
                 "rx_frames": dict(client.rx_counts),
             }
         summary["link"] = {**link.counters(), "peer_lost": link.peer_lost, "peer_appeared": link.peer_appeared}
-        summary["link_security"] = opts.security.describe()
         # one-way delay of every accepted peer state: receive time minus the sender's send time
         summary[f"measured_delay_{link.peer}_to_{role.role}_ms"] = link.state_inbox.delays.summary_ms()
         link.close()
@@ -421,6 +443,7 @@ def _run_loop(
 
     seen = [client.fault_count, client.quick_stop_count, client.warning_events, client.nonfinite_torque]
     drive_lost_at: list[tuple[float, float, float, float]] = []  # detection: t (s), unix (s), silent, late (ms)
+    mismatch: list[str] = []
 
     def cycle(k: int, deadline_ns: int) -> None:
         fb = client.sync()
@@ -436,7 +459,15 @@ def _run_loop(
         if counts != seen:
             _report_drive_events(role.role, k * period, client, fb, seen, counts)
             seen[:] = counts
-        torque, row = role.cycle(k * period, fb, link, time.monotonic_ns())
+        try:
+            torque, row = role.cycle(k * period, fb, link, time.monotonic_ns())
+        except PeerMismatch as exc:
+            client.send_torque(0.0)
+            if not mismatch:
+                mismatch.append(str(exc))
+                _log(role.role, f"error: {exc}; torque zero, stopping (exit code {EXIT_PEER_MISMATCH})")
+                loop.stop()
+            return
         client.send_torque(torque)
         trace.put((*row, fb.torque_n, float(fb.statusword), loop.late_ns * 1e-3, time.time()))
 
@@ -450,6 +481,7 @@ def _run_loop(
     finally:
         trace.close()
     return {
+        **({"peer_mismatch": mismatch[0]} if mismatch else {}),
         "loop_start_unix_s": loop_start_unix_s,
         "loop": stats,
         "trace_rows": writer.rows_written,

@@ -13,6 +13,10 @@ layout depends on the message type. Header (offset, type, field):
 Key expressions: `<prefix>/<role>/state`, `<prefix>/<role>/status`, and the liveliness token
 `<prefix>/<role>/alive/<boot_id as 8 hex digits>`, with role `master` or `slave` and prefix e.g. `teleop/<run-id>`.
 
+Version 2 added to both state messages the wave variable (`wave`, the wave-variable scheme's u_m or
+v_s) and the code of the sender's controller (`controller`, `CONTROLLER_CODES`), so that a station
+refuses a peer running another scheme.
+
 Decoding is strict: a wrong size, magic, version or type, a non-finite float, or a float beyond
 MAX_ABS_VALUE (no position, velocity, force or time of this system comes near it; a controller fed
 1e300 overflows) raises WireError with a `reason` (a `Reason` member). Header fields are
@@ -28,8 +32,10 @@ from dataclasses import KW_ONLY, dataclass
 from enum import StrEnum
 from typing import ClassVar
 
+from hil.bilateral import CONTROLLERS
+
 MAGIC = b"TW"
-WIRE_VERSION = 1
+WIRE_VERSION = 2
 MSG_MASTER_STATE = 1
 MSG_SLAVE_STATE = 2
 MSG_STATUS = 3
@@ -42,6 +48,8 @@ _U32_MAX = 0xFFFF_FFFF
 
 MAX_ABS_VALUE = 1e9  # largest magnitude of a float in a message (m, m/s, N, s: 31 years of station time)
 ROLES = ("master", "slave")
+# controller field of the state messages: 0 = not given, then the schemes of hil.bilateral.CONTROLLERS
+CONTROLLER_CODES: dict[str, int] = {name: i + 1 for i, name in enumerate(CONTROLLERS)}
 DEFAULT_PREFIX = "teleop/default"
 
 # Status flags (bits of Status.flags).
@@ -95,22 +103,23 @@ class MasterState(_Packable):
     """Master station state of one cycle (SI units)."""
 
     MSG_TYPE: ClassVar[int] = MSG_MASTER_STATE
-    BODY: ClassVar[struct.Struct] = struct.Struct("<6d")
-    N_FLOATS: ClassVar[int] = 6
+    BODY: ClassVar[struct.Struct] = struct.Struct("<7dI")
 
     t_s: float  # station time since start, s
     x_m: float  # master position, m
     dx_m: float  # master velocity, m/s
     f_h: float  # operator (handle) force, N
     u_m: float  # master control force command, N
-    s_m: float  # master sliding variable (eq. 13), m/s
+    s_m: float  # master sliding variable (eq. 13), m/s; a baseline's position error x_s(t-T) - x_m, m
+    wave: float = 0.0  # forward wave variable u_m of the wave scheme, sqrt(W); 0 for the others
+    controller: int = 0  # CONTROLLER_CODES of the master's scheme (0: not given)
     _: KW_ONLY
     boot_id: int = 0
     seq: int = 0
     send_time_ns: int = 0
 
     def _body(self) -> tuple:
-        return (self.t_s, self.x_m, self.dx_m, self.f_h, self.u_m, self.s_m)
+        return (self.t_s, self.x_m, self.dx_m, self.f_h, self.u_m, self.s_m, self.wave, self.controller)
 
 
 @dataclass(frozen=True, slots=True)
@@ -122,18 +131,19 @@ class SlaveState(_Packable):
     """
 
     MSG_TYPE: ClassVar[int] = MSG_SLAVE_STATE
-    BODY: ClassVar[struct.Struct] = struct.Struct("<6dQqq")
-    N_FLOATS: ClassVar[int] = 6
+    BODY: ClassVar[struct.Struct] = struct.Struct("<6dQqqdI")
 
     t_s: float  # station time since start, s
     x_s: float  # slave position, m
     dx_s: float  # slave velocity, m/s
     f_e: float  # environment (contact) force, N
     u_s: float  # slave control force command, N
-    s_s: float  # slave terminal sliding variable (eq. 18), m
+    s_s: float  # slave terminal sliding variable (eq. 18), m; a baseline's position error x_m(t-T) - x_s, m
     echo_seq: int = 0  # seq of the newest master state received (0: none)
     echo_send_time_ns: int = 0  # its send_time_ns (master's clock)
     echo_recv_time_ns: int = 0  # slave's time.time_ns() when it was received
+    wave: float = 0.0  # backward wave variable v_s of the wave scheme, sqrt(W); 0 for the others
+    controller: int = 0  # CONTROLLER_CODES of the slave's scheme (0: not given)
     _: KW_ONLY
     boot_id: int = 0
     seq: int = 0
@@ -142,7 +152,7 @@ class SlaveState(_Packable):
     def _body(self) -> tuple:
         return (
             self.t_s, self.x_s, self.dx_s, self.f_e, self.u_s, self.s_s,
-            self.echo_seq, self.echo_send_time_ns, self.echo_recv_time_ns,
+            self.echo_seq, self.echo_send_time_ns, self.echo_recv_time_ns, self.wave, self.controller,
         )  # fmt: skip
 
 
@@ -152,7 +162,6 @@ class Status(_Packable):
 
     MSG_TYPE: ClassVar[int] = MSG_STATUS
     BODY: ClassVar[struct.Struct] = struct.Struct("<dIIII")
-    N_FLOATS: ClassVar[int] = 1
 
     t_s: float  # station time since start, s
     flags: int = 0
@@ -247,7 +256,9 @@ def decode(payload: bytes | bytearray | memoryview, expected_type: int | None = 
     if len(payload) != size:
         raise WireError(Reason.SIZE, f"{len(payload)} bytes for {cls.__name__}, expected {size}")
     body = cls.BODY.unpack_from(payload, HEADER_SIZE)
-    for v in body[: cls.N_FLOATS]:
+    for v in body:
+        if not isinstance(v, float):  # the integer fields (counters, times, codes) have their own ranges
+            continue
         if not math.isfinite(v):
             raise WireError(Reason.NON_FINITE, f"non-finite value {v} in {cls.__name__}")
         if abs(v) > MAX_ABS_VALUE:

@@ -1,4 +1,5 @@
-"""The master station: the sliding mode impedance controller on the haptic device's drive.
+"""The master station: the master controller of the configured bilateral scheme (by default the paper's
+sliding mode impedance controller) on the haptic device's drive.
 
 The newest slave state received over Zenoh (at rest before the first) goes to the controller (the
 paper's law, which uses only local signals, ignores it), to the record and to the delay measurement.
@@ -17,14 +18,16 @@ from hil.bilateral import SLAVE_AT_REST, SlaveSample
 from hil.can402.client import Feedback
 from hil.link import PeerLink
 from hil.servo import ServoAxis
-from hil.station import station_main
+from hil.station import check_peer_controller, station_main
 from master_station.config import MasterStationConfig
-from master_station.controller import MasterController
 from master_station.operator import make_profile
+from master_station.schemes import make_master_controller
 from master_station.world import DeviceHandWorld
 from netem.playout import playout_hook
 
-TRACE_COLUMNS = ("t", "x_m", "dx_m", "f_h", "u_m", "s_m", "x_s_rx", "f_e_rx", "rx_delay_ms", "slave_fresh")
+TRACE_COLUMNS = (
+    "t", "x_m", "dx_m", "f_h", "u_m", "s_m", "x_s_rx", "f_e_rx", "rx_delay_ms", "slave_fresh", "wave_rx",
+)  # fmt: skip
 
 
 class MasterRole:
@@ -35,7 +38,8 @@ class MasterRole:
         self.config = config
         self.rate_hz = config.rate_hz
         self.scaling = config.master_drive
-        self.controller = MasterController(config.master, 1.0 / config.rate_hz)
+        self.controller = make_master_controller(config, 1.0 / config.rate_hz)
+        self.controller_code = wire.CONTROLLER_CODES[config.controller]
         self.slave_timeout_ns = int(slave_timeout_s * 1e9)
         self.slave_lost_events = 0
         self._slave_fresh = False
@@ -55,19 +59,26 @@ class MasterRole:
         fresh = False
         if rx is not None:
             msg = rx.msg
-            slave = SlaveSample(msg.x_s, msg.dx_s, msg.f_e)
+            slave = SlaveSample(msg.x_s, msg.dx_s, msg.f_e, msg.wave)
             x_s, f_e = msg.x_s, msg.f_e
             delay_ms = (rx.recv_time_ns - msg.send_time_ns) * 1e-6
             fresh = now_mono_ns - rx.recv_mono_ns < self.slave_timeout_ns and link.peer_alive
         cmd = self.controller.step(fb.position_m, fb.velocity_mps, fb.force_n, dt, slave=slave)
-        link.publish(wire.MasterState(t_s, fb.position_m, fb.velocity_mps, fb.force_n, cmd.u_n, cmd.s))
+        link.publish(wire.MasterState(
+            t_s, fb.position_m, fb.velocity_mps, fb.force_n, cmd.u_n, cmd.s, cmd.wave, self.controller_code
+        ))  # fmt: skip
+        if rx is not None:  # after publishing: the slave learns of the mismatch from this state too
+            check_peer_controller(self.config.controller, "slave", rx.msg.controller)
         if self._slave_fresh and not fresh:
             self.slave_lost_events += 1
             sys.stderr.write(f"master-station: slave lost at t = {t_s:.3f} s\n")
         elif fresh and not self._slave_fresh:
             sys.stderr.write(f"master-station: slave data at t = {t_s:.3f} s\n")
         self._slave_fresh = fresh
-        row = (t_s, fb.position_m, fb.velocity_mps, fb.force_n, cmd.u_n, cmd.s, x_s, f_e, delay_ms, float(fresh))
+        row = (
+            t_s, fb.position_m, fb.velocity_mps, fb.force_n, cmd.u_n, cmd.s, x_s, f_e, delay_ms, float(fresh),
+            slave.wave,
+        )  # fmt: skip
         return cmd.u_n, row
 
     def summary(self) -> dict[str, Any]:

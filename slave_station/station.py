@@ -1,4 +1,5 @@
-"""The slave station: the terminal sliding mode controller on the slave robot's drive.
+"""The slave station: the slave controller of the configured bilateral scheme (by default the paper's
+terminal sliding mode controller) on the slave robot's drive.
 
 It tracks the newest master state received over Zenoh. A master state older than the watchdog
 timeout (`safe_hold.watchdog_s`), or none at all, puts the slave into its safe hold (damping only,
@@ -15,16 +16,16 @@ from hil import wire
 from hil.can402.client import Feedback
 from hil.link import PeerLink
 from hil.servo import ServoAxis
-from hil.station import station_main
+from hil.station import check_peer_controller, station_main
 from netem.playout import playout_hook
 from slave_station.config import SlaveStationConfig
-from slave_station.controller import SlaveController
 from slave_station.safe_hold import SafeHold
+from slave_station.schemes import make_slave_controller
 from slave_station.world import RobotEnvironmentWorld
 
 TRACE_COLUMNS = (
     "t", "x_s", "dx_s", "f_e", "u_s", "u_ctrl", "s_s", "t_m_rx", "x_m_rx", "dx_m_rx", "f_h_rx", "e_p", "e_f",
-    "rx_age_ms", "rx_delay_ms", "hold_weight",
+    "rx_age_ms", "rx_delay_ms", "hold_weight", "wave_rx",
 )  # fmt: skip
 
 
@@ -36,7 +37,8 @@ class SlaveRole:
         self.config = config
         self.rate_hz = config.rate_hz
         self.scaling = config.slave_drive
-        self.controller = SlaveController(config.slave)
+        self.controller = make_slave_controller(config, 1.0 / config.rate_hz)
+        self.controller_code = wire.CONTROLLER_CODES[config.controller]
         self.hold = SafeHold(config.safe_hold, 1.0 / config.rate_hz)
         self.watchdog_ns = int(config.safe_hold.watchdog_s * 1e9)
         # the drive saturates its target torque here (0x6072); the hold blends from what it applies
@@ -50,14 +52,14 @@ class SlaveRole:
 
     def cycle(self, t_s: float, fb: Feedback, link: PeerLink, now_mono_ns: int) -> tuple[float, Sequence[float]]:
         rx = link.take()
-        x_m = v_m = f_h = 0.0
+        x_m = v_m = f_h = w_m = 0.0
         t_m = float("nan")
         age_ms = delay_ms = float("nan")
         fresh = False
         echo = (0, 0, 0)
         if rx is not None:
             msg = rx.msg
-            t_m, x_m, v_m, f_h = msg.t_s, msg.x_m, msg.dx_m, msg.f_h
+            t_m, x_m, v_m, f_h, w_m = msg.t_s, msg.x_m, msg.dx_m, msg.f_h, msg.wave
             age_ns = now_mono_ns - rx.recv_mono_ns
             age_ms = age_ns * 1e-6
             delay_ms = (rx.recv_time_ns - msg.send_time_ns) * 1e-6
@@ -66,17 +68,19 @@ class SlaveRole:
             if fresh and self.first_data_t_s is None:
                 self.first_data_t_s = t_s
         x_s, v_s, f_e = fb.position_m, fb.velocity_mps, fb.force_n
-        cmd = self.controller.step(x_s, v_s, f_e, x_m, v_m, f_h)
+        cmd = self.controller.step(x_s, v_s, f_e, x_m, v_m, f_h, wave=w_m)
         was_holding = self.hold.holding
         u_ctrl = min(self.max_force_n, max(-self.max_force_n, cmd.u_n))
         u = self.hold.torque(t_s, u_ctrl, v_s, fresh)
         if self.hold.holding != was_holding and self.first_data_t_s is not None:
             state = "safe hold (master data missing)" if self.hold.holding else "tracking (master data back)"
             sys.stderr.write(f"slave-station: {state} at t = {t_s:.3f} s\n")
-        link.publish(wire.SlaveState(t_s, x_s, v_s, f_e, u, cmd.s, *echo))
+        link.publish(wire.SlaveState(t_s, x_s, v_s, f_e, u, cmd.s, *echo, cmd.wave, self.controller_code))
+        if rx is not None:  # after publishing: the master learns of the mismatch from this state too
+            check_peer_controller(self.config.controller, "master", rx.msg.controller)
         row = (
             t_s, x_s, v_s, f_e, u, cmd.u_n, cmd.s, t_m, x_m, v_m, f_h, x_m - x_s, f_h - f_e,
-            age_ms, delay_ms, self.hold.weight,
+            age_ms, delay_ms, self.hold.weight, w_m,
         )  # fmt: skip
         return u, row
 

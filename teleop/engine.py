@@ -24,16 +24,16 @@ import numpy as np
 from hil.bilateral import MASTER_AT_REST, SLAVE_AT_REST, MasterSample, SlaveSample
 from hil.can402.client import DriveClient
 from hil.can402.host import EmulatedDrive
-from hil.metrics import effort_metrics, instability, tracking_metrics
+from hil.metrics import effort_metrics, instability, limit_cycle, saturation_metrics, tracking_metrics
 from hil.passivity import channel_energy, passivity_metrics
 from hil.scaling import DriveScaling
 from hil.servo import ServoAxis
 from hil.unknown_env_metrics import unknown_environment_metrics
-from master_station.controller import MasterController
 from master_station.operator import make_profile
+from master_station.schemes import MasterLaw, make_master_controller
 from master_station.world import DeviceHandWorld
-from slave_station.controller import SlaveController
 from slave_station.env_estimator import EnvEstimator
+from slave_station.schemes import SlaveLaw, make_slave_controller
 from slave_station.world import RobotEnvironmentWorld
 from teleop.scenario import Scenario
 
@@ -73,8 +73,8 @@ def simulate(sc: Scenario, through_can: bool = False) -> SimulationResult:
     steps = int(round(sc.duration_s / dt))
     delay_steps = int(round(sc.delay_ms * 1e-3 / dt))
     master_world, slave_world = _worlds(sc)
-    master = MasterController(sc.master, dt)
-    slave = SlaveController(sc.slave)
+    master = make_master_controller(sc, dt)
+    slave = make_slave_controller(sc, dt)
     estimator = EnvEstimator(sc.estimator, sc.slave.target) if sc.estimator.enabled else None
     back_steps = max(delay_steps, 1)
     rows: list[tuple[float, ...]] = []
@@ -121,7 +121,7 @@ def _target_kw(md: MasterSample) -> dict[str, Any]:
     return {} if md.target is None else {"master_target": md.target}
 
 
-def _target_of(master: MasterController) -> tuple[float, float, float, float]:
+def _target_of(master: MasterLaw) -> tuple[float, float, float, float]:
     """The master's target impedance and offset now (NaN for a controller that renders none)."""
     t = getattr(master, "target", None)
     if t is None:
@@ -154,13 +154,13 @@ def _sampled_sides(sc: Scenario, master_world: DeviceHandWorld, slave_world: Rob
     sense_m, command_m = side(axis_m, sc.master_drive, 0)
     sense_s, command_s = side(axis_s, sc.slave_drive, 1)
 
-    def step_master(ctrl: MasterController, sd: SlaveSample):
+    def step_master(ctrl: MasterLaw, sd: SlaveSample):
         x, v, f = sense_m()
         c = ctrl.step(x, v, f, slave=sd)
         command_m(c.u_n)
         return x, v, f, c
 
-    def step_slave(ctrl: SlaveController, md: MasterSample):
+    def step_slave(ctrl: SlaveLaw, md: MasterSample):
         x, v, f = sense_s()
         c = ctrl.step(x, v, f, md.x_m, md.dx_m, md.f_h, wave=md.wave, **_target_kw(md))
         command_s(c.u_n)
@@ -187,13 +187,13 @@ def _can_sides(sc: Scenario, master_world: DeviceHandWorld, slave_world: RobotEn
         sides.append(client)
     master_client, slave_client = sides
 
-    def step_master(ctrl: MasterController, sd: SlaveSample):
+    def step_master(ctrl: MasterLaw, sd: SlaveSample):
         fb = master_client.sync()
         c = ctrl.step(fb.position_m, fb.velocity_mps, fb.force_n, slave=sd)
         master_client.send_torque(c.u_n)
         return fb.position_m, fb.velocity_mps, fb.force_n, c
 
-    def step_slave(ctrl: SlaveController, md: MasterSample):
+    def step_slave(ctrl: SlaveLaw, md: MasterSample):
         fb = slave_client.sync()
         c = ctrl.step(
             fb.position_m, fb.velocity_mps, fb.force_n, md.x_m, md.dx_m, md.f_h, wave=md.wave, **_target_kw(md)
@@ -207,13 +207,13 @@ def _can_sides(sc: Scenario, master_world: DeviceHandWorld, slave_world: RobotEn
 def _paper_sides(master_world: DeviceHandWorld, slave_world: RobotEnvironmentWorld, dt: float):
     """Per-step functions for the paper's timing: exact sensors, torque applied at once."""
 
-    def step_master(ctrl: MasterController, sd: SlaveSample):
+    def step_master(ctrl: MasterLaw, sd: SlaveSample):
         s = master_world.sense()
         c = ctrl.step(s.position_m, s.velocity_mps, s.force_n, slave=sd)
         master_world.advance(c.u_n, dt)
         return s.position_m, s.velocity_mps, s.force_n, c
 
-    def step_slave(ctrl: SlaveController, md: MasterSample):
+    def step_slave(ctrl: SlaveLaw, md: MasterSample):
         s = slave_world.sense()
         c = ctrl.step(
             s.position_m, s.velocity_mps, s.force_n, md.x_m, md.dx_m, md.f_h, wave=md.wave, **_target_kw(md)
@@ -244,9 +244,11 @@ def compute_metrics(sc: Scenario, trace: dict[str, np.ndarray], reason: str | No
         "control_rate_hz": rate,
         "warmup_s": sc.warmup_s,
         "timing": "paper" if sc.paper else "sampled",
+        "controller": sc.controller,
         "seed": sc.seed,
     }
-    metrics.update(tracking_metrics(trace["t"], trace["e_p"], trace["e_f"], sc.delay_ms * 1e-3 + sc.warmup_s))
+    start_s = sc.delay_ms * 1e-3 + sc.warmup_s
+    metrics.update(tracking_metrics(trace["t"], trace["e_p"], trace["e_f"], start_s))
     metrics.update(effort_metrics("master", trace["u_m"], rate))
     metrics.update(effort_metrics("slave", trace["u_s"], rate))
     metrics["passivity"] = passivity_metrics(
@@ -257,6 +259,11 @@ def compute_metrics(sc: Scenario, trace: dict[str, np.ndarray], reason: str | No
         metrics["unknown_environment"] = unknown_environment_metrics(
             trace, sc.environment, sc.wall_m, sc.delay_ms * 1e-3 + sc.warmup_s
         )
+    if not sc.paper:  # the paper's timing has no drive, hence no torque limit
+        window = trace["t"] >= start_s
+        metrics.update(saturation_metrics("master", trace["u_m"][window], sc.master_drive.max_force_n))
+        metrics.update(saturation_metrics("slave", trace["u_s"][window], sc.slave_drive.max_force_n))
+        reason = reason or limit_cycle(metrics)
     metrics["stable"] = reason is None and all(
         math.isfinite(v) for v in metrics.values() if isinstance(v, float)
     )

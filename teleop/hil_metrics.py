@@ -16,7 +16,14 @@ from typing import Any
 
 import numpy as np
 
-from hil.metrics import effort_metrics, instability, tracking_metrics
+from hil.metrics import (
+    REALTIME_SATURATION_LIMIT_FRACTION,
+    effort_metrics,
+    instability,
+    limit_cycle,
+    saturation_metrics,
+    tracking_metrics,
+)
 from hil.record import read_trace
 from teleop.plots import run_figures
 from teleop.recording import write_recording
@@ -52,6 +59,7 @@ def hil_metrics(sc: Scenario, run_dir: Path, interrupted: bool = False) -> dict[
         "control_rate_hz": sc.rate_hz,
         "warmup_s": sc.warmup_s,
         "timing": "real-time",
+        "controller": sc.controller,
         "seed": sc.seed,
         "interrupted": interrupted,
     }
@@ -65,7 +73,12 @@ def hil_metrics(sc: Scenario, run_dir: Path, interrupted: bool = False) -> dict[
         m["tracking_window_s"] = [start, end]
         m.update(effort_metrics("master", master["u_m"], sc.rate_hz))
         m.update(effort_metrics("slave", slave["u_s"], sc.rate_hz))
+        sides = (("master", master, sc.master_drive, "u_m"), ("slave", slave, sc.slave_drive, "u_s"))
+        for side, tr, scaling, u in sides:  # the stations' clocks start together within a cycle or so
+            in_window = (tr["t"] >= start) & (tr["t"] <= end)
+            m.update(saturation_metrics(side, tr[u][in_window], scaling.max_force_n))
         reason = instability({"x_m": master["x_m"], "x_s": slave["x_s"], "u_s": slave["u_s"], "u_m": master["u_m"]})
+        reason = reason or limit_cycle(m, REALTIME_SATURATION_LIMIT_FRACTION)
         if reason is None and not window.any():
             reason = "no fresh master data reached the slave"
     m["measured_delay_ms"] = _delay(ss.get("measured_delay_master_to_slave_ms"))

@@ -12,12 +12,15 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from hil.bilateral import check_controller
+from hil.pd import PDGains
 from hil.plant import Impedance
 from hil.scaling import DriveScaling
-from master_station.config import default_master_drive, paper_device, paper_hand
+from hil.wave import WaveParams
+from master_station.config import default_master_drive, default_master_pd, paper_device, paper_hand
 from master_station.controller import MasterControllerParams
 from master_station.operator import make_profile
-from slave_station.config import default_slave_drive, paper_environment, paper_robot
+from slave_station.config import default_slave_drive, default_slave_pd, paper_environment, paper_robot
 from slave_station.controller import SlaveControllerParams
 from slave_station.env_estimator import EnvEstimatorParams
 from slave_station.safe_hold import SafeHoldParams
@@ -27,7 +30,9 @@ from slave_station.safe_hold import SafeHoldParams
 class Scenario:
     """One run. Times in s, delay in ms (one way, each direction), rate in Hz. wall_m (m): the environment is
     engaged only beyond this position (free motion before it); None: permanent contact (the paper).
-    estimator: the slave's online identification of the environment (off by default)."""
+    estimator: the slave's online identification of the environment (off by default). controller: the
+    bilateral scheme of both stations (hil.bilateral.CONTROLLERS); master/slave are the paper's
+    parameters, master_pd, slave_pd, force_gain and wave those of the baselines."""
 
     delay_ms: float = 200.0
     duration_s: float = 20.0
@@ -36,6 +41,7 @@ class Scenario:
     paper: bool = False
     paper_step_s: float = 1e-4
     seed: int = 0
+    controller: str = "paper"
     operator: dict[str, Any] = field(default_factory=lambda: {"kind": "pulse"})
     master_device: Impedance = field(default_factory=paper_device)
     hand: Impedance = field(default_factory=paper_hand)
@@ -45,6 +51,10 @@ class Scenario:
     estimator: EnvEstimatorParams = field(default_factory=EnvEstimatorParams)
     master: MasterControllerParams = field(default_factory=MasterControllerParams)
     slave: SlaveControllerParams = field(default_factory=SlaveControllerParams)
+    master_pd: PDGains = field(default_factory=default_master_pd)
+    slave_pd: PDGains = field(default_factory=default_slave_pd)
+    force_gain: float = 1.0
+    wave: WaveParams = field(default_factory=WaveParams)
     safe_hold: SafeHoldParams = field(default_factory=SafeHoldParams)
     master_drive: DriveScaling = field(default_factory=default_master_drive)
     slave_drive: DriveScaling = field(default_factory=default_slave_drive)
@@ -60,6 +70,9 @@ class Scenario:
             raise ValueError(f"warmup_s: must be >= 0, got {self.warmup_s}")
         if self.seed < 0:
             raise ValueError(f"seed: must be >= 0, got {self.seed}")
+        check_controller(self.controller)
+        if not self.force_gain >= 0:
+            raise ValueError(f"force_gain: must be >= 0, got {self.force_gain}")
         if not self.force_noise_std_n >= 0:
             raise ValueError(f"force_noise_std_n: must be >= 0, got {self.force_noise_std_n}")
         if self.wall_m is not None and not math.isfinite(self.wall_m):

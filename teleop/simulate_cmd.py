@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from hil.bilateral import CONTROLLERS
 from hil.cli_errors import UsageError, non_negative_float, positive_float, seed
 from hil.config import ConfigError, load_toml, to_mapping, with_overrides
 from hil.record import TraceWriter
@@ -41,6 +42,8 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", type=positive_float, metavar="HZ", help="control rate in Hz (1000)")
     p.add_argument("--warmup", type=non_negative_float, metavar="S", help="excluded after T from metrics (1.0)")
     p.add_argument("--seed", type=seed, help="seed of every random draw (0)")
+    p.add_argument("--controller", choices=CONTROLLERS,
+                   help="bilateral scheme of both stations (paper; see docs/baselines.md)")  # fmt: skip
     p.add_argument("--paper", action="store_true", help="the paper's idealised timing and fast reaching laws")
 
 
@@ -58,8 +61,9 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
             ("rate", "rate_hz"),
             ("warmup", "warmup_s"),
             ("seed", "seed"),
+            ("controller", "controller"),
         ):
-            value = getattr(args, flag)
+            value = getattr(args, flag, None)
             if value is not None:
                 overrides[key] = value
         return with_overrides(sc, overrides) if overrides else sc
@@ -76,7 +80,8 @@ def write_run(result: SimulationResult, out_dir: Path, plots: bool = True) -> No
     (out_dir / "scenario.json").write_text(json.dumps(to_mapping(result.scenario), indent=2) + "\n")
     if plots:
         sc = result.scenario
-        title = f"T = {sc.delay_ms:g} ms, {'paper timing' if sc.paper else f'{1 / sc.control_period_s:g} Hz'}"
+        timing = "paper timing" if sc.paper else f"{1 / sc.control_period_s:g} Hz"
+        title = f"{sc.controller}, T = {sc.delay_ms:g} ms, {timing}"
         run_figures(result.trace, out_dir, title)
 
 

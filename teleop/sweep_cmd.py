@@ -25,6 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from hil.bilateral import CONTROLLERS
 from hil.cli_errors import UsageError, non_negative_float, positive_float, positive_int, rerun_url, seed
 from hil.config import load_toml, to_toml
 from teleop.plots import MAP_METRICS, errors_vs_delay, stability_map
@@ -36,7 +37,7 @@ from teleop.sweep_hil import hil_case
 from teleop.sweep_results import DONE, case_row, read_results, write_results
 from teleop.sweep_runners import Outcome, run_cases, sim_case
 
-SPEC_FLAGS = ("mode", "delays_ms", "param", "config", "duration", "seed", "settle", "paper")
+SPEC_FLAGS = ("mode", "delays_ms", "controller", "param", "config", "duration", "seed", "settle", "paper")
 
 
 def register(sub: Any) -> None:
@@ -44,6 +45,8 @@ def register(sub: Any) -> None:
     p.add_argument("--mode", choices=("sim", "hil"), help="offline engine (sim, default) or real stations (hil)")
     p.add_argument("--delays-ms", metavar="LIST", help="one-way delays: 0,10,50 or start:stop:step "
                    f"(default {','.join(f'{d:g}' for d in DEFAULT_DELAYS_MS)})")  # fmt: skip
+    p.add_argument("--controller", metavar="LIST", help="bilateral schemes to compare, e.g. paper,pp,pf,wave "
+                   "(a swept parameter: results and plots per controller; default: the scenario's)")  # fmt: skip
     p.add_argument("--param", action="append", metavar="NAME=V1,V2", help="also sweep a dotted scenario"
                    " field, e.g. slave.reaching.epsilon=0.1,0.2 (repeatable; the grid: every combination)")  # fmt: skip
     p.add_argument("--config", metavar="FILE", help="TOML file with the base scenario")
@@ -94,13 +97,17 @@ def _spec_from_args(args: argparse.Namespace) -> tuple[dict[str, Any], Scenario]
     mode = args.mode or "sim"
     if mode == "hil" and base.paper:
         raise UsageError("--paper is the offline engine's idealised timing; --mode hil runs in real time")
+    for name in (args.controller or "").split(",") if args.controller else []:
+        if name.strip() not in CONTROLLERS:
+            raise UsageError(f"--controller: must be a list of {', '.join(CONTROLLERS)}, got {name.strip()!r}")
     try:
         delays = parse_delays(args.delays_ms) if args.delays_ms is not None else list(DEFAULT_DELAYS_MS)
-        params = dict(parse_param(p) for p in args.param or [])
+        given = [*([f"controller={args.controller}"] if args.controller else []), *(args.param or [])]
+        params = dict(parse_param(p) for p in given)
     except GridError as exc:
         raise UsageError(str(exc)) from None
-    if len(params) != len(args.param or []):
-        raise UsageError("--param: the same parameter is given twice")
+    if len(params) != len(given):
+        raise UsageError("--param: the same parameter is given twice (--controller is --param controller=...)")
     if base.duration_s <= max(delays) * 1e-3 + base.warmup_s:
         raise UsageError(
             f"--duration {base.duration_s:g} s leaves nothing to measure after the largest delay "

@@ -12,7 +12,7 @@ from hil.link import RESYNC_AFTER, Inbox
 
 
 def valid(rng: random.Random, boot: int, seq: int) -> bytes:
-    state = wire.MasterState(*(rng.uniform(-10, 10) for _ in range(6)))
+    state = wire.MasterState(*(rng.uniform(-10, 10) for _ in range(7)), controller=rng.randrange(5))
     return wire.encode(state, boot_id=boot, seq=seq, send_time_ns=rng.randrange(2**62))
 
 
@@ -27,7 +27,7 @@ def mutate(rng: random.Random, payload: bytes) -> bytes:
     elif kind == 2:  # extend
         data += bytes(rng.randrange(256) for _ in range(rng.randint(1, 40)))
     elif kind == 3:  # a non-finite float somewhere in the body
-        offset = wire.HEADER_SIZE + 8 * rng.randrange(6)
+        offset = wire.HEADER_SIZE + 8 * rng.randrange(7)
         data[offset : offset + 8] = struct.pack("<d", rng.choice([math.nan, math.inf, -math.inf]))
     else:  # random bytes of a random length
         data = bytearray(rng.randrange(256) for _ in range(rng.randrange(120)))
@@ -50,7 +50,7 @@ def test_ten_thousand_random_and_mutated_payloads():
         got = inbox.newest
         if got is not None:
             msg = got.msg
-            assert all(math.isfinite(v) for v in (msg.t_s, msg.x_m, msg.dx_m, msg.f_h, msg.u_m, msg.s_m))
+            assert all(math.isfinite(v) for v in (msg.t_s, msg.x_m, msg.dx_m, msg.f_h, msg.u_m, msg.s_m, msg.wave))
     counters = inbox.counters()
     assert counters["accepted"] + counters["dropped_total"] == n
     assert counters["accepted"] > 300 and counters["dropped_total"] > 5000

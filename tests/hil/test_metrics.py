@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from hil.metrics import effort_metrics, instability, tracking_metrics
+from hil.metrics import effort_metrics, instability, limit_cycle, saturation_metrics, tracking_metrics
 
 
 def test_tracking_metrics_skip_the_warmup():
@@ -24,3 +24,12 @@ def test_instability_reasons():
     assert instability({"x_m": np.zeros(3)}) is None
     assert "non-finite" in instability({"x_m": np.array([0, np.nan])})
     assert "diverged" in instability({"x_s": np.array([0, 11.0])})
+
+
+def test_saturation_and_limit_cycle():
+    u = np.array([0.0, 30.0, -31.0, 10.0] + [0.0] * 16)
+    m = {**saturation_metrics("master", u, 30.0), **saturation_metrics("slave", np.zeros(20), 150.0)}
+    assert m == {"master_saturation_fraction": 0.1, "slave_saturation_fraction": 0.0}
+    assert limit_cycle(m) == "limit cycle: master torque at the drive's limit 10% of the time"
+    assert limit_cycle(m, threshold=0.25) is None
+    assert saturation_metrics("slave", np.zeros(0), 1.0) == {"slave_saturation_fraction": 0.0}

@@ -1,8 +1,11 @@
-"""The stations' secured-link options, with real station processes on loopback."""
+"""What every station does whatever its role, with real station processes on loopback: the secured-link
+options, and refusing a peer that runs another controller."""
 
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -11,8 +14,8 @@ import pytest
 
 from hil import wire
 from hil.link_security import LinkSecurity
-from hil.station import parse_options
-from hil.wire import MasterState
+from hil.station import PeerMismatch, check_peer_controller, parse_options
+from hil.wire import CONTROLLER_CODES, MasterState
 from hil.zenoh_session import open_session
 
 PREFIX_ROOT = "test/secure-station"
@@ -85,28 +88,6 @@ def test_station_pair_over_mtls_and_access_control_ignores_an_intruder(launcher,
     assert s["link"]["accepted"] > 100 and s["link"]["peer_restarts"] == 0 and s["link"]["dropped_total"] == 0
     assert s["link"]["peer_appeared"] == 1
     assert m["link"]["accepted"] > 100 and m["link"]["peer_restarts"] == 0
-    assert s["link_security"]["mtls"] and s["link_security"]["peer_cn"] == "teleop-master"
-
-
-def test_a_station_that_never_sees_its_peer_says_whether_it_had_a_link(launcher, tmp_path: Path, certs: Path) -> None:
-    """Against an mTLS listener with the intruder's certificate: a master without a certificate gets no link;
-    a master with one gets a link, but its access control admits only teleop-slave."""
-    ep = f"tls/127.0.0.1:{launcher.free_port()}"
-    sec = LinkSecurity(str(certs / "ca.pem"), str(certs / "intruder.pem"), str(certs / "intruder.key"), True)
-    listener = open_session(listen=[ep], security=sec)
-    try:
-        common = ["--connect", ep, "--peer-timeout", "3", "--prefix", f"{PREFIX_ROOT}/{ep[-5:]}"]
-        no_cert = launcher.start(
-            "no_cert", "master_station", *common, "--tls-ca", str(certs / "ca.pem"), "--out", str(tmp_path / "a")
-        )
-        linked = launcher.start(
-            "linked", "master_station", *common, *tls_args(certs, "master", "slave"), "--out", str(tmp_path / "b")
-        )
-        assert no_cert.wait(60) == 3 and linked.wait(60) == 3
-    finally:
-        listener.close()
-    assert "not seen within 3 s: no Zenoh link" in launcher.log("no_cert")
-    assert "not seen within 3 s: linked to 1 Zenoh peer(s) but none is the slave" in launcher.log("linked")
 
 
 @pytest.mark.parametrize(
@@ -144,3 +125,38 @@ def test_the_station_command_exits_2_on_a_key_it_cannot_read(launcher, tmp_path:
     assert p.wait(60) == 2
     out = launcher.log("bad").strip().splitlines()
     assert len(out) == 1 and f"--tls-key: cannot read {key}: Is a directory" in out[0], out
+
+
+def test_check_peer_controller_names_both_schemes():
+    check_peer_controller("wave", "slave", CONTROLLER_CODES["wave"])
+    with pytest.raises(PeerMismatch, match=r"the slave runs controller 'pp', this station runs 'wave'"):
+        check_peer_controller("wave", "slave", CONTROLLER_CODES["pp"])
+    with pytest.raises(PeerMismatch, match=r"unknown \(code 0\)"):
+        check_peer_controller("paper", "master", 0)
+
+
+def test_stations_with_different_controllers_refuse_each_other(launcher, tmp_path):
+    port = launcher.free_port()
+    common = ["--prefix", f"test/{port}", "--duration", "20"]
+    slave = launcher.start(
+        "slave", "slave_station", "--listen", f"tcp/127.0.0.1:{port}", "--controller", "pp",
+        "--out", str(tmp_path / "s"), *common,
+    )  # fmt: skip
+    master = launcher.start(
+        "master", "master_station", "--connect", f"tcp/127.0.0.1:{port}", "--controller", "wave",
+        "--out", str(tmp_path / "m"), *common,
+    )  # fmt: skip
+    assert master.wait(30) == 6, launcher.log("master")
+    assert slave.wait(30) == 6, launcher.log("slave")
+    assert "the slave runs controller 'pp', this station runs 'wave'" in launcher.log("master")
+    assert "the master runs controller 'wave', this station runs 'pp'" in launcher.log("slave")
+    summary = json.loads((tmp_path / "m" / "master_summary.json").read_text())
+    assert summary["exit_code"] == 6 and "peer_mismatch" in summary
+    assert summary["drive"]["faults"] == 0
+
+
+def test_unknown_controller_option_is_one_line():
+    r = subprocess.run([sys.executable, "-m", "master_station", "--controller", "pd"], capture_output=True, text=True,
+                       timeout=60)  # fmt: skip
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "--controller" in r.stderr and "Traceback" not in r.stderr

@@ -19,7 +19,8 @@ i64 = st.integers(-(2**63), 2**63 - 1)
 
 
 def test_sizes_and_header_offsets_are_fixed() -> None:
-    assert wire.SIZES == {wire.MSG_MASTER_STATE: 72, wire.MSG_SLAVE_STATE: 96, wire.MSG_STATUS: 48}
+    assert wire.WIRE_VERSION == 2
+    assert wire.SIZES == {wire.MSG_MASTER_STATE: 84, wire.MSG_SLAVE_STATE: 108, wire.MSG_STATUS: 48}
     b = wire.encode(MasterState(0, 0, 0, 0, 0, 0), boot_id=0x01020304, seq=5, send_time_ns=-7)
     assert b[0:2] == b"TW" and b[2] == wire.WIRE_VERSION and b[3] == wire.MSG_MASTER_STATE
     assert struct.unpack_from("<I", b, 4)[0] == 0x01020304
@@ -30,25 +31,34 @@ def test_sizes_and_header_offsets_are_fixed() -> None:
 
 def test_documented_body_offsets() -> None:
     """Offsets as in docs/wire.md, read with plain struct like a foreign client would."""
-    s = SlaveState(1.5, 2.5, 3.5, 4.5, 5.5, 6.5, 11, 12, 13, seq=9, send_time_ns=14)
+    s = SlaveState(1.5, 2.5, 3.5, 4.5, 5.5, 6.5, 11, 12, 13, wave=-0.25, controller=4, seq=9, send_time_ns=14)
     b = s.pack()
     assert struct.unpack_from("<d", b, 24)[0] == 1.5
     assert struct.unpack_from("<d", b, 64)[0] == 6.5
     assert struct.unpack_from("<Qqq", b, 72) == (11, 12, 13)
+    assert struct.unpack_from("<dI", b, 96) == (-0.25, 4)
+    m = MasterState(1, 2, 3, 4, 5, 6, wave=0.5, controller=wire.CONTROLLER_CODES["pf"]).pack()
+    assert struct.unpack_from("<dI", m, 72) == (0.5, 3)
     st_ = Status(2.0, flags=wire.FLAG_SAFE_HOLD | wire.FLAG_PEER_SEEN, watchdog_events=3, rx_dropped=4, overruns=5)
     assert struct.unpack_from("<dIIII", st_.pack(), 24) == (2.0, 6, 3, 4, 5)
 
 
-@given(st.tuples(*[finite] * 6), u32, u64, i64)
-def test_master_round_trip(body: tuple, boot: int, seq: int, t_ns: int) -> None:
-    m = MasterState(*body, boot_id=boot, seq=seq, send_time_ns=t_ns)
+def test_controller_codes() -> None:
+    assert wire.CONTROLLER_CODES == {"paper": 1, "pp": 2, "pf": 3, "wave": 4}
+
+
+@given(st.tuples(*[finite] * 7), u32, u32, u64, i64)
+def test_master_round_trip(body: tuple, code: int, boot: int, seq: int, t_ns: int) -> None:
+    m = MasterState(*body, code, boot_id=boot, seq=seq, send_time_ns=t_ns)
     assert wire.decode(m.pack()) == m
     assert wire.decode(m.pack(), wire.MSG_MASTER_STATE) == m
 
 
-@given(st.tuples(*[finite] * 6), u64, i64, i64, u32, u64, i64)
-def test_slave_round_trip(body: tuple, eseq: int, es: int, er: int, boot: int, seq: int, t_ns: int) -> None:
-    s = SlaveState(*body, eseq, es, er, boot_id=boot, seq=seq, send_time_ns=t_ns)
+@given(st.tuples(*[finite] * 6), u64, i64, i64, finite, u32, u32, u64, i64)
+def test_slave_round_trip(
+    body: tuple, eseq: int, es: int, er: int, wave: float, code: int, boot: int, seq: int, t_ns: int
+) -> None:
+    s = SlaveState(*body, eseq, es, er, wave, code, boot_id=boot, seq=seq, send_time_ns=t_ns)
     assert wire.decode(s.pack()) == s
 
 
@@ -86,14 +96,18 @@ def test_strict_decoding_reasons() -> None:
     assert _reason(good[:3] + b"\x09" + good[4:]) == Reason.TYPE
     assert _reason(good, wire.MSG_SLAVE_STATE) == Reason.TYPE
     for bad in (math.nan, math.inf, -math.inf):
-        for i in range(6):
-            body = [1.0] * 6
+        for i in range(7):
+            body = [1.0] * 7
             body[i] = bad
             assert _reason(MasterState(*body).pack()) == Reason.NON_FINITE
     assert _reason(Status(math.nan).pack()) == Reason.NON_FINITE
     assert _reason(SlaveState(1, 2, 3, 4, math.inf, 6).pack()) == Reason.NON_FINITE
     assert _reason(SlaveState(1, 2, 3, 1e300, 5, 6).pack()) == Reason.OUT_OF_RANGE  # finite, but overflows a controller
     assert _reason(MasterState(-1.5e9, 0, 0, 0, 0, 0).pack()) == Reason.OUT_OF_RANGE
+    assert _reason(SlaveState(1, 2, 3, 4, 5, 6, wave=math.nan).pack()) == Reason.NON_FINITE
+    # a version 1 payload (the layout before the wave and controller fields) is refused by its version
+    v1 = good[:2] + bytes([1]) + good[3:72]
+    assert _reason(v1) == Reason.VERSION
 
 
 def test_send_time_needs_a_header() -> None:
