@@ -8,7 +8,8 @@ Zenoh facts this relies on (measured with zenoh 1.10, see docs/security.md):
 * A peer session opens even when TLS or the password is refused; the link is then simply absent.
 * mTLS needs `enable_mtls` on both sides: a connecting peer without it presents no certificate.
 * User/password authenticates the connecting side to the listening side only (the listener holds the
-  dictionary); the connecting side never learns a user name for the listener.
+  dictionary); the connecting side never learns a user name for the listener (access control by user name
+  on a connecting station denies everything, even when both sides hold credentials and a dictionary).
 * Access control sees the remote's certificate common name on both the listening and the connecting side.
 
 Access control (`--peer-cn` / `--peer-user`): everything is denied by default; the peer's identity may
@@ -117,6 +118,8 @@ class LinkSecurity:
                 raise UsageError("--peer-cn needs --mtls (without it the peer presents no certificate)")
             if self.peer_user is not None and self.user_dictionary is None:
                 raise UsageError("--peer-user needs --user-dictionary (only a listener checks user names)")
+            if self.peer_user is not None and not listen:
+                raise UsageError("--peer-user needs --listen (a connecting side never learns the listener's user name)")
             for e in connect:
                 if e.startswith("tls/") and self.tls_ca is None:
                     raise UsageError(f"--connect {e} needs --tls-ca")

@@ -269,6 +269,7 @@ def test_files_are_checked_with_one_line_errors(certs: Path, tmp_path: Path) -> 
         (LinkSecurity(mtls=True, tls_ca="ca.pem"), "--mtls needs"),
         (LinkSecurity(tls_ca="ca.pem", peer_cn="x"), "--peer-cn needs --mtls"),
         (LinkSecurity(peer_user="x"), "--peer-user needs --user-dictionary"),
+        (LinkSecurity("ca.pem", "c", "k", user_dictionary="d", peer_user="x"), "--peer-user needs --listen"),
         (LinkSecurity(user="x"), "--password-file .* is missing"),
         (LinkSecurity(), "--connect tls/127.0.0.1:1 needs --tls-ca"),
         (LinkSecurity(tls_ca="ca.pem"), "--listen tls/127.0.0.1:2 needs --tls-cert"),
@@ -276,7 +277,8 @@ def test_files_are_checked_with_one_line_errors(certs: Path, tmp_path: Path) -> 
 )
 def test_combinations_that_cannot_work_are_refused(security: LinkSecurity, match: str) -> None:
     with pytest.raises(UsageError, match=match):
-        security.check(["tls/127.0.0.1:2"], ["tls/127.0.0.1:1"], None)
+        listen = [] if "needs --listen" in match else ["tls/127.0.0.1:2"]
+        security.check(listen, ["tls/127.0.0.1:1"], None)
 
 
 def test_a_config_file_may_supply_mtls_and_the_dictionary() -> None:
