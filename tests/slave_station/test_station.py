@@ -49,7 +49,7 @@ def test_watchdog_holds_then_resumes_after_master_restart(launcher, tmp_path):
     assert slave.wait(30) == 0, launcher.log("slave")
 
     summary = json.loads((tmp_path / "s" / "slave_summary.json").read_text())
-    assert summary["drive"]["faults"] == 0 and summary["drive"]["emcy"] == []
+    assert summary["drive"]["faults"] == 0 and summary["drive"]["emcy"] == [], summary["drive"]
     assert summary["watchdog_events"] >= 1
     assert summary["link"]["peer_restarts"] >= 1
 
@@ -69,7 +69,8 @@ def test_watchdog_holds_then_resumes_after_master_restart(launcher, tmp_path):
     window = (t > t_last - 0.01) & (t < t_last + 0.2)
     # no torque step: per period of 1 ms (an overrun makes a longer cycle, and the ramp runs on time)
     du_per_ms = np.abs(np.diff(tr["u_s"][window])) / (np.diff(t[window]) * 1e3)
-    assert du_per_ms.max() < 1.0, f"torque step of {du_per_ms.max():.2f} N per ms entering the hold"
+    # the safe hold's rate limit is 1 N per ms (SafeHoldParams.max_rate_n_per_s), reached exactly when it acts
+    assert du_per_ms.max() <= 1.0 + 1e-6, f"torque step of {du_per_ms.max():.3f} N per ms entering the hold"
     # resumed with the second master: tracking again (full weight) for a while after the gap
     assert np.count_nonzero(w[first:] == 1.0) > 1000
     # the killed master's trace is readable up to its last second
