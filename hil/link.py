@@ -191,7 +191,8 @@ class Inbox:
 
 
 class PeerLink:
-    """One station's link: its publishers and token, and inboxes for its peer's state and status.
+    """One station's link: its publishers and token, and inboxes for its peer's state, status and impedance
+    reports (`wire.ImpedanceReport`: the slave's environment estimate, the master's adapted target).
 
     Own keys are under `prefix`, the peer's under `peer_prefix` (default: the same; a relay that
     republishes under another prefix can be put in between).
@@ -221,6 +222,7 @@ class PeerLink:
         self._own_type = own_type
         self.state_inbox = Inbox(peer_type, self._peer_boot_alive)
         self.status_inbox = Inbox(wire.MSG_STATUS, self._peer_boot_alive)
+        self.impedance_inbox = Inbox(wire.MSG_IMPEDANCE, self._peer_boot_alive)
         self.peer_alive = False
         self._peer_tokens: set[str] = set()
         self.peer_appeared = 0  # liveliness token of the peer appeared (events)
@@ -228,6 +230,7 @@ class PeerLink:
         self.matched = False  # some subscriber matches our state publisher (peer or a relay)
         self._state_seq = 0
         self._status_seq = 0
+        self._impedance_seq = 0
         qos = {
             "express": True,
             "priority": zenoh.Priority.REAL_TIME,
@@ -238,12 +241,15 @@ class PeerLink:
         self._closers.append(self._state_pub.undeclare)
         self._status_pub = session.declare_publisher(wire.status_key(prefix, role), **qos)
         self._closers.append(self._status_pub.undeclare)
+        self._impedance_pub = session.declare_publisher(wire.impedance_key(prefix, role), **qos)
+        self._closers.append(self._impedance_pub.undeclare)
         self._matching = self._state_pub.declare_matching_listener(self._on_matching)
         self._closers.append(self._matching.undeclare)
         self.matched = self._state_pub.matching_status.matching
         for key, inbox in (
             (wire.state_key(self.peer_prefix, self.peer), self.state_inbox),
             (wire.status_key(self.peer_prefix, self.peer), self.status_inbox),
+            (wire.impedance_key(self.peer_prefix, self.peer), self.impedance_inbox),
         ):
             push = _direct(inbox.deliver) if intercept is None else intercept(inbox.deliver)
             sub = session.declare_subscriber(key, _on_sample(push))
@@ -285,6 +291,18 @@ class PeerLink:
             wire.encode(status, boot_id=self.boot_id, seq=self._status_seq, send_time_ns=time.time_ns())
         )
         return self._status_seq
+
+    def publish_impedance(self, report: wire.ImpedanceReport) -> int:
+        """Publish an impedance report (stamped like `publish`); return its seq."""
+        self._impedance_seq += 1
+        self._impedance_pub.put(
+            wire.encode(report, boot_id=self.boot_id, seq=self._impedance_seq, send_time_ns=time.time_ns())
+        )
+        return self._impedance_seq
+
+    def take_impedance(self) -> Received | None:
+        """Newest valid impedance report of the peer, or None; never blocks."""
+        return self.impedance_inbox.newest
 
     def counters(self) -> dict[str, int]:
         """Receive counters of the peer state (flat) plus liveliness events."""

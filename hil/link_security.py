@@ -175,8 +175,8 @@ def peer_only_acl(role: str, prefix: str, peer_cn: str | None, peer_user: str | 
     """Zenoh `access_control` for a station of `role`: only the peer's identity (certificate common name
     and/or user name; both must match when both are given) exchanges the link's keys with it."""
     peer = peer_of(role)
-    own_data = [wire.state_key(prefix, role), wire.status_key(prefix, role)]
-    peer_data = [wire.state_key(prefix, peer), wire.status_key(prefix, peer)]
+    own_data = [wire.state_key(prefix, role), wire.status_key(prefix, role), wire.impedance_key(prefix, role)]
+    peer_data = [wire.state_key(prefix, peer), wire.status_key(prefix, peer), wire.impedance_key(prefix, peer)]
     own_alive, peer_alive = [wire.alive_key(prefix, role)], [wire.alive_key(prefix, peer)]
     subject: dict[str, Any] = {"id": f"{peer} identity"}
     if peer_cn is not None:

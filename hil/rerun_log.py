@@ -86,10 +86,10 @@ class RerunSink:
         self._live: rr.RecordingStream | None = None
         if save_path is not None:
             self._file = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
-            self._file.save(str(save_path), default_blueprint=blueprint())
+            self._file.save(str(save_path), default_blueprint=blueprint((*PANELS, *ENVIRONMENT_PANELS)))
         if connect_url is not None:
             self._live = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
-            self._live.connect_grpc(connect_url, default_blueprint=blueprint())
+            self._live.connect_grpc(connect_url, default_blueprint=blueprint((*PANELS, *ENVIRONMENT_PANELS)))
         self.rows_sent = 0
 
     def append(self, row: Sequence[float]) -> None:

@@ -3,10 +3,12 @@
 Convergence: the master's target stiffness K (trace column `target_k`) is within `tolerance` (relative)
 of the true K_e from some instant to the end of the run; `time_to_converge_s` is that instant minus the
 reference: the first contact with the wall when there is one, else the start of the run. The force
-error e_f (N) is reported as RMS before and after that instant (both over t >= start_s, as the other
-errors). At the wall, the first sample with x_s > x_w is the contact; over the `contact_window_s`
-after it: peak contact force f_e, peak |e_f|, deepest penetration x_s - x_w, and the slave's speed at
-contact; `losses` counts the times the slave left the wall again over the whole run.
+error e_f (N) = f_h(t - T) - f_e(t) is reported as RMS before and after that instant plus the delay T
+(from then on the slave acts on master data rendered with the converged target), both over
+t >= start_s as the other errors. At the wall, the first sample with x_s > x_w is the contact; over
+the `contact_window_s` after it: peak contact force f_e, peak |e_f|, deepest penetration x_s - x_w,
+and the slave's speed at contact; `losses` counts the times the slave left the wall again over the
+whole run.
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ def unknown_environment_metrics(
     environment: Impedance,
     wall_m: float | None,
     start_s: float,
+    delay_s: float = 0.0,
     tolerance: float = TOLERANCE,
 ) -> dict[str, Any]:
     """metrics.json's `unknown_environment` (see the module docstring); times in s, forces in N."""
@@ -71,7 +74,7 @@ def unknown_environment_metrics(
     out["converged"] = converged_s is not None
     measured = t >= start_s
     e_f = trace["e_f"]
-    split = np.inf if converged_s is None else converged_s
+    split = np.inf if converged_s is None else converged_s + delay_s
     out["force_error_rms_before_n"] = _rms(e_f[measured & (t < split)])
     out["force_error_rms_after_n"] = _rms(e_f[measured & (t >= split)])
     true = {"m": environment.mass_kg, "b": environment.damping_nspm, "k": k_true}

@@ -5,13 +5,14 @@ layout depends on the message type. Header (offset, type, field):
 
     0  2s   magic          b"TW"
     2  u8   version        WIRE_VERSION
-    3  u8   msg_type       MSG_MASTER_STATE / MSG_SLAVE_STATE / MSG_STATUS
+    3  u8   msg_type       MSG_MASTER_STATE / MSG_SLAVE_STATE / MSG_STATUS / MSG_IMPEDANCE
     4  u32  boot_id        random per sender incarnation (a restarted sender draws a new one)
     8  u64  seq            1, 2, 3, ... per sender incarnation (0 means "none")
    16  i64  send_time_ns   sender's time.time_ns() when the message was published
 
-Key expressions: `<prefix>/<role>/state`, `<prefix>/<role>/status`, and the liveliness token
-`<prefix>/<role>/alive/<boot_id as 8 hex digits>`, with role `master` or `slave` and prefix e.g. `teleop/<run-id>`.
+Key expressions: `<prefix>/<role>/state`, `<prefix>/<role>/status`, `<prefix>/<role>/impedance`, and
+the liveliness token `<prefix>/<role>/alive/<boot_id as 8 hex digits>`, with role `master` or `slave`
+and prefix e.g. `teleop/<run-id>`.
 
 Version 2 added to both state messages the wave variable (`wave`, the wave-variable scheme's u_m or
 v_s) and the code of the sender's controller (`controller`, `CONTROLLER_CODES`), so that a station
@@ -39,6 +40,7 @@ WIRE_VERSION = 2
 MSG_MASTER_STATE = 1
 MSG_SLAVE_STATE = 2
 MSG_STATUS = 3
+MSG_IMPEDANCE = 4
 
 _HEADER = struct.Struct("<2sBBIQq")
 HEADER_SIZE = _HEADER.size  # 24
@@ -183,9 +185,32 @@ class Status(_Packable):
         )
 
 
-Message = MasterState | SlaveState | Status
-_CLASSES: dict[int, type[MasterState] | type[SlaveState] | type[Status]] = {
-    c.MSG_TYPE: c for c in (MasterState, SlaveState, Status)
+@dataclass(frozen=True, slots=True)
+class ImpedanceReport(_Packable):
+    """An impedance model f = M a + B v + K x + f_0 a station sends besides its state: the slave its online
+    estimate of the environment, the master the target impedance it renders (when it adapts it)."""
+
+    MSG_TYPE: ClassVar[int] = MSG_IMPEDANCE
+    BODY: ClassVar[struct.Struct] = struct.Struct("<5d")
+    N_FLOATS: ClassVar[int] = 5
+
+    t_s: float  # station time since start, s
+    mass_kg: float  # M, kg
+    damping_nspm: float  # B, N s/m
+    stiffness_npm: float  # K, N/m
+    offset_n: float  # f_0, N
+    _: KW_ONLY
+    boot_id: int = 0
+    seq: int = 0
+    send_time_ns: int = 0
+
+    def _body(self) -> tuple:
+        return (self.t_s, self.mass_kg, self.damping_nspm, self.stiffness_npm, self.offset_n)
+
+
+Message = MasterState | SlaveState | Status | ImpedanceReport
+_CLASSES: dict[int, type[MasterState] | type[SlaveState] | type[Status] | type[ImpedanceReport]] = {
+    c.MSG_TYPE: c for c in (MasterState, SlaveState, Status, ImpedanceReport)
 }
 SIZES: dict[int, int] = {t: HEADER_SIZE + c.BODY.size for t, c in _CLASSES.items()}
 
@@ -198,6 +223,11 @@ def state_key(prefix: str, role: str) -> str:
 def status_key(prefix: str, role: str) -> str:
     """Key expression of a station's Status messages."""
     return f"{_check_prefix(prefix)}/{_check_role(role)}/status"
+
+
+def impedance_key(prefix: str, role: str) -> str:
+    """Key expression of a station's ImpedanceReport messages (slave: estimate, master: target)."""
+    return f"{_check_prefix(prefix)}/{_check_role(role)}/impedance"
 
 
 def alive_key(prefix: str, role: str, boot_id: int | None = None) -> str:

@@ -5,6 +5,11 @@ The newest slave state received over Zenoh (at rest before the first) goes to th
 paper's law, which uses only local signals, ignores it), to the record and to the delay measurement.
 The master reports the loss of the slave (no slave state for `slave_timeout_s`, or its liveliness
 token gone), counts it, and keeps running its controller on the newest slave state.
+
+Unknown environment: the slave's environment estimate arrives as `wire.ImpedanceReport` on its own
+key (through the same delay as the state) and goes to the controller with the slave sample; with
+target adaptation on, the master publishes the target it renders the same way, every
+`REPORT_EVERY` cycles, for the slave's eq. 22.
 """
 
 from __future__ import annotations
@@ -14,7 +19,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from hil import wire
-from hil.bilateral import SLAVE_AT_REST, SlaveSample
+from hil.bilateral import SLAVE_AT_REST, ImpedanceModel, SlaveSample
 from hil.can402.client import Feedback
 from hil.link import PeerLink
 from hil.servo import ServoAxis
@@ -27,7 +32,10 @@ from netem.playout import playout_hook
 
 TRACE_COLUMNS = (
     "t", "x_m", "dx_m", "f_h", "u_m", "s_m", "x_s_rx", "f_e_rx", "rx_delay_ms", "slave_fresh", "wave_rx",
+    "target_m", "target_b", "target_k", "target_f0",
 )  # fmt: skip
+REPORT_EVERY = 10  # cycles between impedance reports (the target moves at a bounded rate)
+NO_TARGET = (float("nan"),) * 4
 
 
 class MasterRole:
@@ -44,6 +52,7 @@ class MasterRole:
         self.slave_lost_events = 0
         self._slave_fresh = False
         self._t_prev: float | None = None
+        self._cycles = 0
 
     def make_axis(self) -> ServoAxis:
         c = self.config
@@ -57,9 +66,13 @@ class MasterRole:
         slave = SLAVE_AT_REST
         x_s = f_e = delay_ms = float("nan")
         fresh = False
+        report = link.take_impedance()
+        estimate = None if report is None else _model(report.msg)
+        if rx is not None or estimate is not None:
+            slave = SlaveSample(estimate=estimate)
         if rx is not None:
             msg = rx.msg
-            slave = SlaveSample(msg.x_s, msg.dx_s, msg.f_e, msg.wave)
+            slave = SlaveSample(msg.x_s, msg.dx_s, msg.f_e, msg.wave, estimate=estimate)
             x_s, f_e = msg.x_s, msg.f_e
             delay_ms = (rx.recv_time_ns - msg.send_time_ns) * 1e-6
             fresh = now_mono_ns - rx.recv_mono_ns < self.slave_timeout_ns and link.peer_alive
@@ -69,15 +82,25 @@ class MasterRole:
         ))  # fmt: skip
         if rx is not None:  # after publishing: the slave learns of the mismatch from this state too
             check_peer_controller(self.config.controller, "slave", rx.msg.controller)
+        target = getattr(self.controller, "target_model", None)
+        if target is not None and self._cycles % REPORT_EVERY == 0:
+            link.publish_impedance(
+                wire.ImpedanceReport(t_s, target.mass_kg, target.damping_nspm, target.stiffness_npm, target.offset_n)
+            )
+        self._cycles += 1
         if self._slave_fresh and not fresh:
             self.slave_lost_events += 1
             sys.stderr.write(f"master-station: slave lost at t = {t_s:.3f} s\n")
         elif fresh and not self._slave_fresh:
             sys.stderr.write(f"master-station: slave data at t = {t_s:.3f} s\n")
         self._slave_fresh = fresh
+        tg = getattr(self.controller, "target", None)
+        rendered = NO_TARGET if tg is None else (
+            tg.mass_kg, tg.damping_nspm, tg.stiffness_npm, self.controller.target_offset_n
+        )  # fmt: skip
         row = (
             t_s, fb.position_m, fb.velocity_mps, fb.force_n, cmd.u_n, cmd.s, x_s, f_e, delay_ms, float(fresh),
-            slave.wave,
+            slave.wave, *rendered,
         )  # fmt: skip
         return cmd.u_n, row
 
@@ -85,6 +108,10 @@ class MasterRole:
         return {
             "slave_lost_events": self.slave_lost_events,
         }
+
+
+def _model(r: wire.ImpedanceReport) -> ImpedanceModel:
+    return ImpedanceModel(r.mass_kg, r.damping_nspm, r.stiffness_npm, r.offset_n)
 
 
 def main(argv: list[str] | None = None) -> int:

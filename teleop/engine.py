@@ -257,7 +257,7 @@ def compute_metrics(sc: Scenario, trace: dict[str, np.ndarray], reason: str | No
     unknown = sc.master.target != sc.environment or sc.wall_m is not None
     if unknown or sc.estimator.enabled or sc.master.adaptation.enabled:
         metrics["unknown_environment"] = unknown_environment_metrics(
-            trace, sc.environment, sc.wall_m, sc.delay_ms * 1e-3 + sc.warmup_s
+            trace, sc.environment, sc.wall_m, sc.delay_ms * 1e-3 + sc.warmup_s, sc.delay_ms * 1e-3
         )
     if not sc.paper:  # the paper's timing has no drive, hence no torque limit
         window = trace["t"] >= start_s

@@ -3,8 +3,11 @@
 Tracking and transparency come from the slave's trace: e_p = x_m(t - T_actual) - x_s and
 e_f = f_h(t - T_actual) - f_e, with the master state the slave actually used, measured from the
 slave's first fresh master data + warmup until the end of the master's data. Control effort and
-chattering come from each station's own trace. Delays are the one-way delays the receivers measured
-(receive time minus the sender's send time: exact on one host, clock offset included across hosts).
+chattering come from each station's own trace. The passivity observer takes the two stations'
+ports on one time base (`wall_time_s`: the master's samples, the slave's interpolated; one host or
+synchronised clocks); the unknown-environment figures take the master's target on the slave's time
+base. Delays are the one-way delays the receivers measured (receive time minus the sender's send
+time: exact on one host, clock offset included across hosts).
 """
 
 from __future__ import annotations
@@ -24,7 +27,9 @@ from hil.metrics import (
     saturation_metrics,
     tracking_metrics,
 )
+from hil.passivity import aligned_ports, channel_energy, passivity_metrics
 from hil.record import read_trace
+from hil.unknown_env_metrics import unknown_environment_metrics
 from teleop.plots import run_figures
 from teleop.recording import write_recording
 from teleop.scenario import Scenario
@@ -79,6 +84,15 @@ def hil_metrics(sc: Scenario, run_dir: Path, interrupted: bool = False) -> dict[
             m.update(saturation_metrics(side, tr[u][in_window], scaling.max_force_n))
         reason = instability({"x_m": master["x_m"], "x_s": slave["x_s"], "u_s": slave["u_s"], "u_m": master["u_m"]})
         reason = reason or limit_cycle(m, REALTIME_SATURATION_LIMIT_FRACTION)
+        ports = _ports(master, slave)
+        if ports is not None:
+            m["passivity"] = passivity_metrics(*ports, delay_s=sc.delay_ms * 1e-3)
+        on_slave = _environment_on_slave_time(master, slave)
+        unknown = sc.master.target != sc.environment or sc.wall_m is not None
+        if on_slave is not None and (unknown or sc.estimator.enabled or sc.master.adaptation.enabled):
+            m["unknown_environment"] = unknown_environment_metrics(
+                on_slave, sc.environment, sc.wall_m, start, sc.delay_ms * 1e-3
+            )
         if reason is None and not window.any():
             reason = "no fresh master data reached the slave"
     m["measured_delay_ms"] = _delay(ss.get("measured_delay_master_to_slave_ms"))
@@ -113,6 +127,27 @@ def hil_metrics(sc: Scenario, run_dir: Path, interrupted: bool = False) -> dict[
     return m
 
 
+def _ports(master: dict[str, np.ndarray], slave: dict[str, np.ndarray]) -> tuple[np.ndarray, ...] | None:
+    """(t, f_h, v_m, f_e, v_s) on the master's wall-clock samples, or None without a common time base."""
+    if "wall_time_s" not in master or "wall_time_s" not in slave:
+        return None
+    ports = aligned_ports((master["wall_time_s"], master["f_h"], master["dx_m"]),
+                          (slave["wall_time_s"], slave["f_e"], slave["dx_s"]))  # fmt: skip
+    return ports if ports[0].size >= 2 else None
+
+
+def _environment_on_slave_time(master: dict[str, np.ndarray], slave: dict[str, np.ndarray]) -> dict | None:
+    """The slave's trace with the master's target impedance (interpolated on the wall clock) added."""
+    if "target_k" not in master or "wall_time_s" not in master or "wall_time_s" not in slave or master["t"].size < 2:
+        return None
+    out = {k: slave[k] for k in ("t", "x_s", "dx_s", "f_e", "e_f")}
+    for f in ("m", "b", "k", "f0"):
+        out[f"target_{f}"] = np.interp(slave["wall_time_s"], master["wall_time_s"], master[f"target_{f}"])
+        if f"est_{f}" in slave:
+            out[f"est_{f}"] = slave[f"est_{f}"]
+    return out
+
+
 def _delay(d: dict[str, Any] | None) -> dict[str, float]:
     if not d or not d.get("count"):
         return {}
@@ -132,6 +167,11 @@ def hil_figures(run_dir: Path, sc: Scenario, plots: bool = True) -> None:
     series = {f"/master/{k}": (tm, master[k]) for k in ("x_m", "f_h", "u_m", "rx_delay_ms", "period_error_us")}
     series.update({f"/slave/{k}": (t, slave[k]) for k in ("x_s", "f_e", "u_s", "rx_delay_ms", "period_error_us")})
     series.update({f"/errors/{k}": (t, slave[k]) for k in ("e_p", "e_f")})
+    series.update({f"/master/{k}": (tm, master[k]) for k in ("target_k", "target_b", "target_f0") if k in master})
+    series.update({f"/slave/{k}": (t, slave[k]) for k in ("est_k", "est_b", "est_f0") if k in slave})
+    ports = _ports(master, slave)
+    if ports is not None:
+        series["/passivity/energy_j"] = (ports[0] - ss.get("loop_start_unix_s", 0.0), channel_energy(*ports))
     write_recording(run_dir / "recording.rrd", run_dir.name, series)
     if not plots:
         return

@@ -128,10 +128,10 @@ def stability_map(
         if finite else matplotlib.colors.Normalize(0, 1)
     )  # fmt: skip
     cmap = plt.get_cmap("viridis")
-    cols = min(3, len(panels))
+    cols = 2 if len(panels) == 4 else min(3, len(panels))
     nrows = -(-len(panels) // cols)
-    fig, axes = plt.subplots(nrows, cols, figsize=(1.2 + 0.9 * len(xs) * cols + 1.5, 1.0 + 0.6 * len(ys) * nrows + 1.2),
-                             squeeze=False)  # fmt: skip
+    panel_w, panel_h = max(3.6, 0.9 * len(xs) + 1.4), max(3.0, 0.6 * len(ys) + 1.6)
+    fig, axes = plt.subplots(nrows, cols, figsize=(panel_w * cols + 1.5, panel_h * nrows + 0.6), squeeze=False)
     for ax, panel in zip(axes.flat, panels, strict=False):
         members = {(r.get(x), r.get(y)): r for r in rows if key(r, facets) == panel}
         for i, xv in enumerate(xs):
@@ -155,13 +155,13 @@ def stability_map(
         ax.set_xlabel(x)
         if ax in axes[:, 0]:
             ax.set_ylabel(y)
-        ax.set_title(", ".join(f"{n}={_label(v)}" for n, v in zip(facets, panel, strict=True)) or "all cases",
+        ax.set_title("\n".join(f"{n}={_label(v)}" for n, v in zip(facets, panel, strict=True)) or "all cases",
                      fontsize=9)  # fmt: skip
     for ax in list(axes.flat)[len(panels):]:
         ax.axis("off")
     fig.colorbar(matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap), ax=axes, label=f"{metric} (stable cells)",
                  shrink=0.8)  # fmt: skip
-    fig.suptitle(f"Stability map: red X unstable, grey not run - {title}")
+    fig.suptitle(f"Stability map: red X unstable, grey not run - {title}", y=1.0 + 0.35 / (panel_h * nrows))
     fig.savefig(out_dir / "stability_map.png", dpi=100, bbox_inches="tight")
     plt.close(fig)
     return out_dir / "stability_map.png"

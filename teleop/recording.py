@@ -21,7 +21,7 @@ from hil.rerun_log import APPLICATION_ID, ENVIRONMENT_PANELS, PANELS, blueprint
 
 def write_recording(path: Path, recording_id: str, series: dict[str, tuple[np.ndarray, np.ndarray]]) -> None:
     """Write `series` {entity path: (t_s, values)} as one recording with the paper's blueprint."""
-    _write(path, recording_id, series, blueprint())
+    _write(path, recording_id, series, blueprint((*PANELS, *ENVIRONMENT_PANELS)))
 
 
 def simulation_series(trace: dict[str, np.ndarray]) -> dict[str, tuple[np.ndarray, np.ndarray]]:

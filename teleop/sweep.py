@@ -13,6 +13,7 @@ import hashlib
 import itertools
 import json
 import math
+import types
 import typing
 from dataclasses import dataclass
 from typing import Any
@@ -95,6 +96,9 @@ def field_type(name: str) -> Any:
         tp = hints[part]
     if dataclasses.is_dataclass(tp) or typing.get_origin(tp) is dict or tp is dict:
         raise GridError(f"--param: parameter {name!r} is a table: name one of its fields")
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):  # an optional field (e.g. wall_m): its type
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        tp = args[0] if len(args) == 1 else None
     return tp
 
 

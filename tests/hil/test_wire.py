@@ -20,7 +20,8 @@ i64 = st.integers(-(2**63), 2**63 - 1)
 
 def test_sizes_and_header_offsets_are_fixed() -> None:
     assert wire.WIRE_VERSION == 2
-    assert wire.SIZES == {wire.MSG_MASTER_STATE: 84, wire.MSG_SLAVE_STATE: 108, wire.MSG_STATUS: 48}
+    assert wire.SIZES == {wire.MSG_MASTER_STATE: 84, wire.MSG_SLAVE_STATE: 108, wire.MSG_STATUS: 48,
+                          wire.MSG_IMPEDANCE: 64}  # fmt: skip
     b = wire.encode(MasterState(0, 0, 0, 0, 0, 0), boot_id=0x01020304, seq=5, send_time_ns=-7)
     assert b[0:2] == b"TW" and b[2] == wire.WIRE_VERSION and b[3] == wire.MSG_MASTER_STATE
     assert struct.unpack_from("<I", b, 4)[0] == 0x01020304
@@ -131,3 +132,15 @@ def test_key_expressions() -> None:
             wire.state_key(bad, "master")
     with pytest.raises(ValueError):
         wire.alive_key("teleop", "operator")
+
+
+def test_impedance_report_round_trips_and_rejects_non_finite() -> None:
+    r = wire.ImpedanceReport(1.5, 1.0, 10.0, 300.0, -30.0)
+    b = wire.encode(r, boot_id=3, seq=9, send_time_ns=11)
+    back = wire.decode(b, wire.MSG_IMPEDANCE)
+    assert back == wire.ImpedanceReport(1.5, 1.0, 10.0, 300.0, -30.0, boot_id=3, seq=9, send_time_ns=11)
+    assert wire.impedance_key("teleop/x", "slave") == "teleop/x/slave/impedance"
+    bad = b[:48] + struct.pack("<d", float("inf")) + b[56:]
+    with pytest.raises(wire.WireError) as exc:
+        wire.decode(bad)
+    assert exc.value.reason == wire.Reason.NON_FINITE

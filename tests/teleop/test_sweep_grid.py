@@ -99,3 +99,12 @@ def test_case_id_depends_on_the_whole_configuration_only():
     )
     other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert other.stdout.strip() == case_id("sim", sc)
+
+
+def test_an_optional_field_is_swept_by_its_type():
+    from teleop.sweep import build_cases, parse_param
+
+    name, values = parse_param("wall_m=0.05,0.1")
+    assert values == [0.05, 0.1]
+    cases = build_cases("sim", Scenario(), [0.0], {name: values})
+    assert [c.scenario.wall_m for c in cases] == [0.05, 0.1]

@@ -1,0 +1,40 @@
+"""hil_metrics on two stations' trace files: passivity on the wall clock, unknown-environment figures."""
+
+import numpy as np
+import pytest
+
+from hil.config import with_overrides
+from hil.record import TraceWriter
+from teleop.hil_metrics import hil_metrics
+from teleop.scenario import Scenario
+
+
+def _write(path, columns):
+    with TraceWriter(path, list(columns)) as w:
+        w.write_columns(columns)
+
+
+def test_passivity_and_target_convergence_from_the_two_traces(tmp_path):
+    n = 4000
+    t = np.arange(n) * 1e-3
+    v = 0.1 * np.cos(2 * np.pi * t)
+    wall0 = 1.7e9
+    master = {"t": t, "x_m": 0.1 * np.sin(2 * np.pi * t) / (2 * np.pi), "dx_m": v, "f_h": np.full(n, 2.0),
+              "u_m": np.zeros(n), "target_m": np.ones(n), "target_b": np.full(n, 10.0),
+              "target_k": np.where(t < 1.5, 50.0, 200.0), "target_f0": np.zeros(n), "wall_time_s": wall0 + t}
+    ts = t[:-500]  # the slave started 0.3 s later (its own clock) and stopped earlier
+    slave = {"t": ts, "x_s": np.zeros(ts.size), "dx_s": np.interp(ts + 0.3, t, v), "f_e": np.full(ts.size, 1.0),
+             "u_s": np.zeros(ts.size), "e_p": np.zeros(ts.size), "e_f": np.where(ts < 1.2, 5.0, 0.5),
+             "rx_age_ms": np.full(ts.size, 1.0), "wall_time_s": wall0 + 0.3 + ts}  # fmt: skip
+    _write(tmp_path / "master_trace.arrows", master)
+    _write(tmp_path / "slave_trace.arrows", slave)
+    sc = with_overrides(Scenario(), {"delay_ms": 0.0, "warmup_s": 0.0, "environment.stiffness_npm": 200.0})
+    m = hil_metrics(sc, tmp_path)
+    p = m["passivity"]
+    # over the interval both cover, [0.3, 3.799] s of the master's clock: int (2 - 1) v dt
+    common = (t >= 0.3 - 1e-9) & (t <= 0.3 + ts[-1] + 1e-9)
+    expected = np.trapezoid(v[common], t[common])
+    assert p["energy_final_j"] == pytest.approx(expected, abs=1e-4)
+    u = m["unknown_environment"]
+    assert u["converged"] and u["time_to_converge_s"] == pytest.approx(1.5 - 0.3, abs=2e-3)  # on the slave's clock
+    assert u["force_error_rms_before_n"] == pytest.approx(5.0) and u["force_error_rms_after_n"] == pytest.approx(0.5)
