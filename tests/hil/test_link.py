@@ -196,7 +196,7 @@ def test_intercept_hook_sits_before_validation(pair: Pair) -> None:
     pair.master_session = open_session(connect=[pair.endpoint])
     pair.master = PeerLink(pair.master_session, "master", prefix=PREFIX, intercept=intercept)
     master = pair.master
-    assert len(delivers) == 2  # one hook per received stream (state, status)
+    assert len(delivers) == 3  # one hook per received stream (state, status, impedance reports)
     assert wait_for(lambda: pair.slave.peer_alive and master.peer_alive)
     pair.slave.publish(SlaveState(0, 1, 0, 0, 0, 0))
     assert wait_for(lambda: len(held) == 1)
@@ -274,3 +274,14 @@ def test_delay_stats_percentiles_within_half_a_bin_and_memory_bounded() -> None:
         assert abs(s[key] - np.percentile(values, q, method="inverted_cdf") * 1e3) <= 0.0051
     assert len(stats._bins) < 30_000  # 10 us bins over the spread, whatever the count
     assert DelayStats().summary_ms() == {"count": 0}
+
+
+def test_impedance_reports_reach_the_peer(pair: Pair) -> None:
+    """The slave's environment estimate on its own key: taken by the master, newest first, validated."""
+    assert wait_for(lambda: pair.slave.peer_alive and pair.master.peer_alive)
+    assert pair.master.take_impedance() is None
+    for k in (100.0, 200.0):
+        pair.slave.publish_impedance(wire.ImpedanceReport(0.5, 1.0, 10.0, k, -3.0))
+        assert wait_for(lambda k=k: (r := pair.master.take_impedance()) is not None and r.msg.stiffness_npm == k)
+    assert pair.master.take() is None  # a separate stream: no state was published
+    assert pair.slave.take_impedance() is None
