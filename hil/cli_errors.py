@@ -145,3 +145,23 @@ def can_interface(text: str) -> str:
         known = ", ".join(sorted(can.VALID_INTERFACES))
         raise argparse.ArgumentTypeError(f"unknown python-can interface {text!r} (known: {known})")
     return text
+
+
+MAX_RATE_HZ = 100_000.0  # a control period of 10 us: beyond what a CAN bus or a station's cycle can carry
+MAX_DELAY_MS = 3_600_000.0  # one hour: the longest delay (or jitter) netem and the stations hold
+
+
+def rate_hz(text: str) -> float:
+    """argparse type: a control rate in Hz, > 0 and <= MAX_RATE_HZ."""
+    value = positive_float(text)
+    if value > MAX_RATE_HZ:
+        raise argparse.ArgumentTypeError(f"must be <= {MAX_RATE_HZ:g} Hz, got {text}")
+    return value
+
+
+def delay_ms(text: str) -> float:
+    """argparse type: a delay (or jitter) in ms, >= 0 and <= MAX_DELAY_MS."""
+    value = non_negative_float(text)
+    if value > MAX_DELAY_MS:
+        raise argparse.ArgumentTypeError(f"must be <= {MAX_DELAY_MS:.0f} ms, got {text}")
+    return value

@@ -39,10 +39,12 @@ from hil.cli_errors import (
     UsageError,
     can_interface,
     can_log_file,
+    delay_ms,
     key_prefix,
     non_negative_float,
     positive_float,
     positive_int,
+    rate_hz,
     rerun_url,
 )
 from hil.config import ConfigError, load_toml
@@ -138,7 +140,7 @@ class StationOptions:
 def build_parser(role: str) -> OneLineArgumentParser:
     p = OneLineArgumentParser(prog=f"{role}-station", description=f"The {role} station of the teleoperation HIL.")
     p.add_argument("--config", metavar="FILE", help="scenario TOML; the station takes its own keys")
-    p.add_argument("--rate", type=positive_float, metavar="HZ", help="control rate (default: config or 1000)")
+    p.add_argument("--rate", type=rate_hz, metavar="HZ", help="control rate (default: config or 1000)")
     p.add_argument("--controller", choices=CONTROLLERS, help="bilateral scheme (default: config or paper); "
                    "both stations must run the same")  # fmt: skip
     p.add_argument("--duration", type=positive_float, metavar="S", help="stop after S seconds (default: run)")
@@ -161,14 +163,14 @@ def build_parser(role: str) -> OneLineArgumentParser:
     p.add_argument("--prefix", type=key_prefix, default=DEFAULT_PREFIX,
                    help=f"key expression prefix ({DEFAULT_PREFIX})")  # fmt: skip
     p.add_argument(
-        "--expected-delay-ms", type=non_negative_float, default=0.0,
+        "--expected-delay-ms", type=delay_ms, default=0.0,
         help="one-way delay on the link, for Zenoh's open/accept timeouts (0)",
     )  # fmt: skip
     p.add_argument("--peer-timeout", type=positive_float, default=60.0, metavar="S", help="wait for the peer (60)")
     p.add_argument("--out", metavar="DIR", default=".", help="directory for the trace and summary (.)")
     p.add_argument("--can-log", type=can_log_file, metavar="FILE", help="log the drive's CAN traffic (.asc or .blf)")
     p.add_argument(
-        "--playout-delay-ms", type=non_negative_float, metavar="MS",
+        "--playout-delay-ms", type=delay_ms, metavar="MS",
         help="release each received state at its send time + MS (netem playout; needs synchronised clocks)",
     )  # fmt: skip
     p.add_argument(

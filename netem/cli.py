@@ -15,6 +15,7 @@ from typing import Any
 from hil.cli_errors import (
     OneLineArgumentParser,
     UsageError,
+    delay_ms,
     fail,
     file_to_write,
     int_in,
@@ -22,6 +23,7 @@ from hil.cli_errors import (
     non_negative_float,
     positive_float,
     positive_int,
+    rate_hz,
     seed,
 )
 from hil.zenoh_session import endpoint_arg, timeouts_for_delay_ms
@@ -58,8 +60,8 @@ def _delays_list(text: str) -> list[float]:
 def _add_model_args(p: argparse.ArgumentParser, defaults: bool) -> None:
     """Model options; with defaults=False every option defaults to None (for `netem set`)."""
     d = (lambda v: v) if defaults else (lambda v: None)
-    p.add_argument("--delay-ms", type=non_negative_float, default=d(0.0), help="one-way delay T, both directions")
-    p.add_argument("--jitter-ms", type=non_negative_float, default=d(0.0), help="jitter standard deviation")
+    p.add_argument("--delay-ms", type=delay_ms, default=d(0.0), help="one-way delay T, both directions")
+    p.add_argument("--jitter-ms", type=delay_ms, default=d(0.0), help="jitter standard deviation")
     p.add_argument("--distribution", choices=DISTRIBUTIONS, default=d("normal"), help="jitter distribution")
     p.add_argument("--loss-pct", type=_percent, default=d(0.0), help="loss, %% (UDP and playout)")
     p.add_argument("--duplicate-pct", type=_percent, default=d(0.0), help="duplication, %% (UDP and playout)")
@@ -85,8 +87,8 @@ def build_parser() -> OneLineArgumentParser:
     p.add_argument("--upstream", action="append", type=endpoint_arg, required=True,
                    help="endpoint of the peer station, paired in order with --listen (repeatable)")
     _add_model_args(p, defaults=True)
-    p.add_argument("--up-delay-ms", type=non_negative_float, help="delay client -> upstream (overrides --delay-ms)")
-    p.add_argument("--down-delay-ms", type=non_negative_float, help="delay upstream -> client (overrides --delay-ms)")
+    p.add_argument("--up-delay-ms", type=delay_ms, help="delay client -> upstream (overrides --delay-ms)")
+    p.add_argument("--down-delay-ms", type=delay_ms, help="delay upstream -> client (overrides --delay-ms)")
     p.add_argument("--seed", type=seed, default=0, help="seed of the jitter/loss draws")
     p.add_argument("--schedule", type=Path, help="JSON list of timed changes, e.g. [{\"at_s\": 10, \"delay_ms\": 500}]")
     p.add_argument("--control", type=endpoint_arg, help="listen endpoint of the control queryable (netem set/stats)")
@@ -123,7 +125,7 @@ def build_parser() -> OneLineArgumentParser:
     b.add_argument("--delays-ms", type=_delays_list, default=[0, 1, 10, 200, 1000, 2000])
     b.add_argument("--json", type=file_to_write, help="also write the results here")
     b.add_argument("--count", type=positive_int, default=5000, help="samples per point")
-    b.add_argument("--rate-hz", type=positive_float, default=1000.0)
+    b.add_argument("--rate-hz", type=rate_hz, default=1000.0)
     b.add_argument("--mechanisms", default="direct,proxy,playout", help="comma-separated: direct, proxy, playout")
     b.add_argument("--port-base", type=int_in(1, 65535 - 2), default=17440, help="loopback ports port-base..+2")
     b.add_argument("--spin-us", type=non_negative_float, default=80.0)

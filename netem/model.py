@@ -52,8 +52,9 @@ class LinkParams:
                 raise UsageError(f"{key} must be a finite number, got {value!r}")
             if value < 0:
                 raise UsageError(f"{key} must be >= 0, got {value}")
-        if self.delay_ms > _MAX_DELAY_MS:
-            raise UsageError(f"delay_ms must be <= {_MAX_DELAY_MS:.0f}, got {self.delay_ms}")
+        for key in ("delay_ms", "jitter_ms"):
+            if getattr(self, key) > _MAX_DELAY_MS:
+                raise UsageError(f"{key} must be <= {_MAX_DELAY_MS:.0f}, got {getattr(self, key)}")
         for key in ("loss_pct", "duplicate_pct"):
             if getattr(self, key) > 100:
                 raise UsageError(f"{key} must be <= 100, got {getattr(self, key)}")

@@ -36,6 +36,8 @@ def netem_args(params: LinkParams, max_rate_pps: float) -> list[str]:
     if params.duplicate_pct:
         args += ["duplicate", f"{_fmt(params.duplicate_pct)}%"]
     held = max_rate_pps * (params.delay_ms + 4 * params.jitter_ms + 50.0) / 1e3
+    if held > 2**32 - 1:  # the qdisc's packet limit is a u32
+        raise UsageError(f"--max-rate-pps {max_rate_pps:g}: {held:.3g} packets in flight, more than a qdisc holds")
     args += ["limit", str(max(1000, math.ceil(held)))]
     return args
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 from hil.bilateral import check_controller
+from hil.cli_errors import MAX_RATE_HZ
 from hil.pd import PDGains
 from hil.plant import Impedance
 from hil.scaling import DriveScaling
@@ -62,8 +63,8 @@ class SlaveStationConfig:
     force_noise_std_n: float = 0.0
 
     def __post_init__(self) -> None:
-        if not self.rate_hz > 0:
-            raise ValueError(f"rate_hz: must be > 0, got {self.rate_hz}")
+        if not 0 < self.rate_hz <= MAX_RATE_HZ:
+            raise ValueError(f"rate_hz: must be in (0, {MAX_RATE_HZ:g}], got {self.rate_hz}")
         if self.seed < 0:
             raise ValueError(f"seed: must be >= 0, got {self.seed}")
         if not self.force_noise_std_n >= 0:

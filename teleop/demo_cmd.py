@@ -29,7 +29,7 @@ from hil.link import peer_of
 from teleop.hil_metrics import hil_figures, hil_metrics
 from teleop.rundir import new_run_dir, summary_table, write_json
 from teleop.scenario import Scenario
-from teleop.simulate_cmd import add_scenario_arguments, scenario_from_args
+from teleop.simulate_cmd import add_scenario_arguments, check_measurable, scenario_from_args
 
 EXTRA_SUMMARY = (
     ("measured_delay_ms", "measured delay p50/p99/max (ms)"),
@@ -172,6 +172,7 @@ def as_tls(endpoint: str) -> str:
 
 def run(args: argparse.Namespace) -> int:
     sc = scenario_from_args(args)
+    check_measurable(sc)
     if sc.paper:
         raise UsageError("--paper is the offline engine's idealised timing; the demo runs in real time")
     tls_dir = None if args.tls_dir is None else check_tls_dir(args.tls_dir)

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.bilateral import CONTROLLERS
-from hil.cli_errors import UsageError, non_negative_float, positive_float, seed
+from hil.cli_errors import UsageError, delay_ms, non_negative_float, positive_float, rate_hz, seed
 from hil.config import ConfigError, load_toml, to_mapping, with_overrides
 from hil.record import TraceWriter
 from teleop.engine import TRACE_COLUMNS, SimulationResult, simulate
@@ -24,6 +24,7 @@ from teleop.rundir import new_run_dir, summary_table, write_json
 from teleop.scenario import Scenario
 
 PAPER_PRESET = {"paper": True, "master.reaching.fast": True, "slave.reaching.fast": True}
+MAX_OFFLINE_PERIODS = 2_000_000  # the engine keeps about 1 KB per control period: 2 GB
 
 
 def register(sub: Any) -> None:
@@ -37,9 +38,9 @@ def register(sub: Any) -> None:
 def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     """The flags that define a scenario (shared by the commands that run one)."""
     p.add_argument("--config", metavar="FILE", help="TOML file with scenario parameters")
-    p.add_argument("--delay-ms", type=non_negative_float, help="one-way delay T in ms, each direction (200)")
+    p.add_argument("--delay-ms", type=delay_ms, help="one-way delay T in ms, each direction (200)")
     p.add_argument("--duration", type=positive_float, metavar="S", help="run length in s (20)")
-    p.add_argument("--rate", type=positive_float, metavar="HZ", help="control rate in Hz (1000)")
+    p.add_argument("--rate", type=rate_hz, metavar="HZ", help="control rate in Hz (1000)")
     p.add_argument("--warmup", type=non_negative_float, metavar="S", help="excluded after T from metrics (1.0)")
     p.add_argument("--seed", type=seed, help="seed of every random draw (0)")
     p.add_argument("--controller", choices=CONTROLLERS,
@@ -71,6 +72,25 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         raise UsageError(str(exc)) from None
 
 
+def check_measurable(sc: Scenario) -> None:
+    """The run must outlast the delay and the warmup (the metrics start after both); UsageError if not."""
+    if not sc.duration_s > sc.delay_ms * 1e-3 + sc.warmup_s:
+        raise UsageError(
+            f"--duration {sc.duration_s:g} s leaves nothing to measure after --delay-ms {sc.delay_ms:g} "
+            f"and --warmup {sc.warmup_s:g} s"
+        )
+
+
+def check_offline_length(sc: Scenario) -> None:
+    """The offline engine holds the whole trace in memory: at most MAX_OFFLINE_PERIODS control periods."""
+    periods = sc.duration_s / sc.control_period_s
+    if periods > MAX_OFFLINE_PERIODS:
+        raise UsageError(
+            f"--duration {sc.duration_s:g} s at {1 / sc.control_period_s:g} Hz is {periods:.3g} control periods; "
+            f"the offline engine runs at most {MAX_OFFLINE_PERIODS:,} (about 1 KB of memory each)"
+        )
+
+
 def write_run(result: SimulationResult, out_dir: Path, plots: bool = True) -> None:
     """Trace (Arrow stream), metrics.json, scenario.json, the Rerun recording and the figures."""
     with TraceWriter(out_dir / "trace.arrows", TRACE_COLUMNS) as w:
@@ -87,6 +107,8 @@ def write_run(result: SimulationResult, out_dir: Path, plots: bool = True) -> No
 
 def run(args: argparse.Namespace) -> int:
     sc = scenario_from_args(args)
+    check_measurable(sc)
+    check_offline_length(sc)
     try:
         out_dir = new_run_dir(args.out, "sim")
     except ValueError as exc:

@@ -31,7 +31,7 @@ from hil.config import load_toml, to_toml
 from teleop.plots import MAP_METRICS, errors_vs_delay, stability_map
 from teleop.progress import Progress, format_duration
 from teleop.scenario import Scenario
-from teleop.simulate_cmd import scenario_from_args
+from teleop.simulate_cmd import check_offline_length, scenario_from_args
 from teleop.sweep import DEFAULT_DELAYS_MS, Case, GridError, build_cases, parse_delays, parse_param
 from teleop.sweep_hil import hil_case
 from teleop.sweep_results import DONE, case_row, read_results, write_results
@@ -95,6 +95,8 @@ def _spec_from_args(args: argparse.Namespace) -> tuple[dict[str, Any], Scenario]
     )  # fmt: skip
     base = scenario_from_args(base_args)
     mode = args.mode or "sim"
+    if mode == "sim":
+        check_offline_length(base)
     if mode == "hil" and base.paper:
         raise UsageError("--paper is the offline engine's idealised timing; --mode hil runs in real time")
     for name in (args.controller or "").split(",") if args.controller else []:

@@ -62,9 +62,9 @@ def _netem_sub(name: str) -> Callable[[], argparse.ArgumentParser]:
 # {tmp}: the case's temporary directory; {log}: a valid (empty) CAN log in it
 _STATION = ("--peer-timeout", "0.2", "--duration", "0.1", "--out", "{tmp}/out")
 _BASELINES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    "teleop simulate": (("--duration", "0.05", "--no-plots", "--out", "{tmp}/run"), ()),
+    "teleop simulate": (("--duration", "1.5", "--no-plots", "--out", "{tmp}/run"), ()),
     "teleop drive": (("--side", "master", "--node-id", "1", "--interface", "virtual"), ()),
-    "teleop demo": (("--duration", "0.5", "--no-plots", "--out", "{tmp}/run", "--start-timeout", "5"), ()),
+    "teleop demo": (("--duration", "1.5", "--no-plots", "--out", "{tmp}/run", "--start-timeout", "5"), ()),
     "teleop sweep": (("--duration", "0.5", "--settle", "0", "--delays-ms", "0", "--no-plots", "--workers", "1",
                       "--out", "{tmp}/sweep"), ()),  # fmt: skip
     "teleop report": ((), ("{tmp}",)),
@@ -97,6 +97,11 @@ def commands() -> list[Command]:
 BAD_VALUES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "positive_float": (("abc", "1,5"), ("0", "-1", "nan", "inf", "1e400")),
     "non_negative_float": (("abc",), ("-1", "nan", "-inf", "1e400")),
+    "rate_hz": (("abc",), ("0", "-1", "nan", "inf", "1e6")),
+    "delay_ms": (("abc",), ("-1", "nan", "inf", "3600001")),
+    "offline_duration": (("abc",), ("0", "-1", "nan", "1e300")),
+    "warmup": (("abc",), ("-1", "nan", "1e300")),
+    "packet_rate": (("abc",), ("0", "-1", "nan", "1e300")),
     "finite_float": (("abc",), ("nan", "inf")),
     "positive_int": (("1.5", "abc"), ("0", "-3")),
     "seed": (("1.5", "abc"), ("-1", str(2**64))),
@@ -158,6 +163,10 @@ OPTION_KINDS: dict[str, str] = {
     "--map": "map_axes",
     "teleop sweep --delays-ms": "delay_list",
     "--seed": "seed",
+    "teleop simulate --duration": "offline_duration",
+    "teleop simulate --warmup": "warmup",
+    "teleop demo --warmup": "warmup",
+    "netem tc --max-rate-pps": "packet_rate",
     "--rt-priority": "rt_priority",
     "--port-base": "port",
     "--limit": "positive_int",
@@ -170,6 +179,8 @@ TYPE_KINDS: dict[Callable[[str], object], str] = {
     cli_errors.finite_float: "finite_float",
     cli_errors.positive_int: "positive_int",
     cli_errors.seed: "seed",
+    cli_errors.rate_hz: "rate_hz",
+    cli_errors.delay_ms: "delay_ms",
     cli_errors.key_chunk: "key_chunk",
     cli_errors.key_prefix: "key_prefix",
     cli_errors.rerun_url: "rerun_url",

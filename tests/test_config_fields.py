@@ -65,8 +65,9 @@ SAMPLE_READERS = [
 # the position of the environment's wall.
 ANY_SIGN = {"operator.amplitude_n", "operator.offset_n", "operator.start_s", "position_min_m", "position_max_m",
             "wall_m"}  # fmt: skip
-# Out of range beyond the sign: a drive's limits past what its I32 objects hold at 1e6 increments/m.
-TOO_LARGE = {"position_min_m": 1e9, "position_max_m": 1e9, "max_velocity_mps": 1e9}
+# Out of range beyond the sign: a drive's limits past what its I32 objects hold at 1e6 increments/m, rates
+# beyond 100 kHz, delays beyond an hour.
+TOO_LARGE = {"position_min_m": 1e9, "position_max_m": 1e9, "max_velocity_mps": 1e9, "rate_hz": 1e6, "delay_ms": 1e300}
 
 
 def _fields(cls: type) -> dict[str, Any]:
