@@ -99,7 +99,7 @@ def _spec_from_args(args: argparse.Namespace) -> tuple[dict[str, Any], Scenario]
         check_offline_length(base)
     if mode == "hil" and base.paper:
         raise UsageError("--paper is the offline engine's idealised timing; --mode hil runs in real time")
-    for name in (args.controller or "").split(",") if args.controller else []:
+    for name in args.controller.split(",") if args.controller is not None else []:
         if name.strip() not in CONTROLLERS:
             raise UsageError(f"--controller: must be a list of {', '.join(CONTROLLERS)}, got {name.strip()!r}")
     try:

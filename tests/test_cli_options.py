@@ -123,6 +123,7 @@ BAD_VALUES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "ifname": (("",), ("a" * 16, "a/b", "a b")),
     "user_name": (("",), ("a:b", "a\nb")),
     "map_axes": (("delay_ms",), ("delay_ms,nosuch.field", "delay_ms,delay_ms")),
+    "choice_list": (("",), ("no-such-controller", "paper,no-such-controller", "paper,,pp")),
     "mechanisms": (("",), ("teleport", "direct,teleport")),
     "param": (("noequals", "slave.reaching.epsilon=abc"), ("nosuch.field=1", "slave.reaching.epsilon=-1")),
 }
@@ -161,6 +162,7 @@ OPTION_KINDS: dict[str, str] = {
     "--mechanisms": "mechanisms",
     "--param": "param",
     "--map": "map_axes",
+    "teleop sweep --controller": "choice_list",
     "teleop sweep --delays-ms": "delay_list",
     "--seed": "seed",
     "teleop simulate --duration": "offline_duration",
