@@ -104,6 +104,14 @@ class LinkSecurity:
     def access_control(self) -> bool:
         return self.peer_cn is not None or self.peer_user is not None
 
+    def describe(self) -> dict[str, Any]:
+        """What secures the link, for a run's summary (file names and identities, never the password)."""
+        return {
+            "tls": self.tls_ca is not None or self.tls_cert is not None, "mtls": self.mtls,
+            "verify_name": self.verify_name, "tls_cert": self.tls_cert, "user": self.user,
+            "user_dictionary": self.user_dictionary, "peer_cn": self.peer_cn, "peer_user": self.peer_user,
+        }  # fmt: skip
+
     def check(self, listen: list[str], connect: list[str], config_file: str | None) -> None:
         """Raise UsageError (naming the option) for a combination that cannot give a working link."""
         if (self.tls_cert is None) != (self.tls_key is None):

@@ -344,7 +344,12 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
         deadline = time.monotonic() + opts.peer_timeout_s
         while not link.peer_seen and not stop.is_set():
             if time.monotonic() > deadline:
-                _log(role.role, f"the {link.peer} was not seen within {opts.peer_timeout_s:g} s")
+                links = len(list(session.info.peers_zid()))
+                why = (
+                    f"linked to {links} Zenoh peer(s) but none is the {link.peer} (access control, or another --prefix)"
+                    if links else "no Zenoh link (nothing there, or our certificate or password refused)"
+                )  # fmt: skip
+                _log(role.role, f"the {link.peer} was not seen within {opts.peer_timeout_s:g} s: {why}")
                 code = EXIT_NO_PEER
                 return code
             stop.wait(0.01)
@@ -385,6 +390,7 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
                 "rx_frames": dict(client.rx_counts),
             }
         summary["link"] = {**link.counters(), "peer_lost": link.peer_lost, "peer_appeared": link.peer_appeared}
+        summary["link_security"] = opts.security.describe()
         # one-way delay of every accepted peer state: receive time minus the sender's send time
         summary[f"measured_delay_{link.peer}_to_{role.role}_ms"] = link.state_inbox.delays.summary_ms()
         link.close()

@@ -88,6 +88,29 @@ def test_station_pair_over_mtls_and_access_control_ignores_an_intruder(launcher,
     assert s["link"]["accepted"] > 100 and s["link"]["peer_restarts"] == 0 and s["link"]["dropped_total"] == 0
     assert s["link"]["peer_appeared"] == 1
     assert m["link"]["accepted"] > 100 and m["link"]["peer_restarts"] == 0
+    assert s["link_security"]["mtls"] and s["link_security"]["peer_cn"] == "teleop-master"
+
+
+def test_a_station_that_never_sees_its_peer_says_whether_it_had_a_link(launcher, tmp_path: Path, certs: Path) -> None:
+    """Against an mTLS listener with the intruder's certificate: a master without a certificate gets no link;
+    a master with one gets a link, but its access control admits only teleop-slave."""
+    ep = f"tls/127.0.0.1:{launcher.free_port()}"
+    sec = LinkSecurity(str(certs / "ca.pem"), str(certs / "intruder.pem"), str(certs / "intruder.key"), True)
+    listener = open_session(listen=[ep], security=sec)
+    try:
+        # long enough for the link to come up on a loaded machine
+        common = ["--connect", ep, "--peer-timeout", "8", "--prefix", f"{PREFIX_ROOT}/{ep[-5:]}"]
+        no_cert = launcher.start(
+            "no_cert", "master_station", *common, "--tls-ca", str(certs / "ca.pem"), "--out", str(tmp_path / "a")
+        )
+        linked = launcher.start(
+            "linked", "master_station", *common, *tls_args(certs, "master", "slave"), "--out", str(tmp_path / "b")
+        )
+        assert no_cert.wait(60) == 3 and linked.wait(60) == 3
+    finally:
+        listener.close()
+    assert "not seen within 8 s: no Zenoh link" in launcher.log("no_cert")
+    assert "not seen within 8 s: linked to 1 Zenoh peer(s) but none is the slave" in launcher.log("linked")
 
 
 @pytest.mark.parametrize(
