@@ -191,6 +191,8 @@ def cases() -> list[tuple[Reader, str, str, str, list[str]]]:
                 for what, value in bad_values(dotted, tp):
                     text = toml_with(dotted, value, {"kind": kind})
                     out.append((reader, dotted, f"{kind} {what} {value!r}", text, [dotted]))
+            out.append((reader, "operator.path", "csv profile, no such file",
+                        toml_with("operator.path", "/nonexistent/force.csv", {"kind": "csv"}), ["operator.path"]))
             out.append((reader, "operator.kind", "unknown profile", toml_with("operator.kind", "wobble"),
                         ["operator.kind"]))  # fmt: skip
             out.append((reader, "operator", "unknown key", toml_with("operator.no_such_key", 1),
