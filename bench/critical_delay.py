@@ -15,16 +15,9 @@ import argparse
 import json
 import time
 
-from teleop.delay_stability import critical_delay, position_force_loop, position_position_loop, sampling_delay_s
+from teleop.delay_stability import critical_delay, sampling_delay_s, scenario_loop
 from teleop.engine import simulate
 from teleop.scenario import Scenario
-
-
-def linear_loop(sc: Scenario):
-    plants = (sc.master_device, sc.hand, sc.slave_robot, sc.environment)
-    if sc.controller == "pf":
-        return position_force_loop(*plants, sc.slave_pd, sc.force_gain)
-    return position_position_loop(*plants, sc.master_pd, sc.slave_pd)
 
 
 def engine_stable(sc: Scenario, delay_periods: int) -> tuple[bool, str | None]:
@@ -56,7 +49,7 @@ def main() -> None:
     out = []
     for kind in args.controllers.split(","):
         sc = Scenario(controller=kind, duration_s=args.duration)
-        loop = linear_loop(sc)
+        loop = scenario_loop(sc)
         continuous = critical_delay(loop)
         sampled = critical_delay(loop, sampling_delay_s(sc.control_period_s))
         guess = int(round(sampled.critical_delay_s / sc.control_period_s))

@@ -29,6 +29,7 @@ from numpy.polynomial import polynomial as P
 
 from hil.pd import PDGains
 from hil.plant import Impedance
+from teleop.scenario import Scenario
 
 
 @dataclass(frozen=True)
@@ -95,7 +96,7 @@ def critical_delay(loop: Loop, extra_delay_s: float = 0.0, w_max_rad_s: float = 
     the imaginary axis; 0 if the loop is unstable without delay, inf if |L0| < 1 everywhere."""
     if not loop.stable_without_delay():
         return CriticalDelay(0.0, math.nan, False)
-    w = np.logspace(-4, math.log10(w_max_rad_s), 200_001)
+    w = np.logspace(-4, math.log10(w_max_rad_s), 20_001)
     excess = np.abs(loop.at(w)) - 1.0
     crossings = np.nonzero(np.sign(excess[:-1]) != np.sign(excess[1:]))[0]
     best = (math.inf, math.nan)
@@ -109,7 +110,7 @@ def critical_delay(loop: Loop, extra_delay_s: float = 0.0, w_max_rad_s: float = 
                 lo, f_lo = mid, f_mid
             else:
                 hi = mid
-        wc = 0.5 * (lo + hi)
+        wc = float(0.5 * (lo + hi))
         phase = float(np.angle(loop.at(np.array([wc]))[0]))
         round_trip = ((phase + math.pi) % (2 * math.pi)) / wc  # 2T + extra
         while round_trip < extra_delay_s:  # the sampling delay alone would already pass this crossing
@@ -124,3 +125,25 @@ def sampling_delay_s(control_period_s: float) -> float:
     """Round-trip delay a sampled loop adds to 2T: per station one period of actuation delay plus half a
     period of zero-order hold."""
     return 3.0 * control_period_s
+
+
+def scenario_loop(sc: Scenario) -> Loop | None:
+    """L0 of a scenario's scheme with its plants and gains (None for the schemes this analysis does not
+    cover: the paper's nonlinear laws, and wave variables, passive at any delay)."""
+    plants = (sc.master_device, sc.hand, sc.slave_robot, sc.environment)
+    if sc.controller == "pf":
+        return position_force_loop(*plants, sc.slave_pd, sc.force_gain)
+    if sc.controller == "pp":
+        return position_position_loop(*plants, sc.master_pd, sc.slave_pd)
+    return None
+
+
+def linear_stability_metrics(sc: Scenario) -> dict[str, float | bool]:
+    """For pp and pf: the predicted one-way critical delay (ms) of the sampled loop and whether the
+    scenario's delay is below it (empty for the other schemes, and for the paper's timing)."""
+    loop = scenario_loop(sc)
+    if loop is None or sc.paper:
+        return {}
+    c = critical_delay(loop, sampling_delay_s(sc.control_period_s))
+    stable = sc.delay_ms * 1e-3 < c.critical_delay_s
+    return {"linear_critical_delay_ms": float(c.critical_delay_s * 1e3), "linear_stable": bool(stable)}

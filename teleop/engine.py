@@ -35,6 +35,7 @@ from master_station.world import DeviceHandWorld
 from slave_station.env_estimator import EnvEstimator
 from slave_station.schemes import SlaveLaw, make_slave_controller
 from slave_station.world import RobotEnvironmentWorld
+from teleop.delay_stability import linear_stability_metrics
 from teleop.scenario import Scenario
 
 ROW_COLUMNS = (
@@ -264,6 +265,7 @@ def compute_metrics(sc: Scenario, trace: dict[str, np.ndarray], reason: str | No
         metrics.update(saturation_metrics("master", trace["u_m"][window], sc.master_drive.max_force_n))
         metrics.update(saturation_metrics("slave", trace["u_s"][window], sc.slave_drive.max_force_n))
         reason = reason or limit_cycle(metrics)
+    metrics.update(linear_stability_metrics(sc))
     metrics["stable"] = reason is None and all(
         math.isfinite(v) for v in metrics.values() if isinstance(v, float)
     )

@@ -21,6 +21,8 @@ TABLE_METRICS = (
     ("position_error_max_m", "e_p max (m)"),
     ("force_error_rms_n", "e_f rms (N)"),
     ("force_error_max_n", "e_f max (N)"),
+    ("linear_critical_delay_ms", "linear T_c (ms)"),
+    ("linear_stable", "linear: stable"),
     ("master_chattering_rms_n", "master chat. rms (N)"),
     ("slave_chattering_rms_n", "slave chat. rms (N)"),
     ("measured_delay_ms.p50", "measured delay p50 (ms)"),

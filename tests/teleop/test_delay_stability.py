@@ -9,6 +9,7 @@ import pytest
 from teleop.delay_stability import (
     Loop,
     critical_delay,
+    linear_stability_metrics,
     position_force_loop,
     position_position_loop,
     sampling_delay_s,
@@ -59,3 +60,11 @@ def test_position_position_loses_stability_near_the_predicted_delay():
     assert 0.1 < c.critical_delay_s < 0.2
     assert _stable(sc, c.critical_delay_s * 1e3 - 10.0)
     assert not _stable(sc, c.critical_delay_s * 1e3 + 40.0)
+
+
+def test_metrics_only_for_the_linear_baselines():
+    assert linear_stability_metrics(Scenario(controller="paper")) == {}
+    assert linear_stability_metrics(Scenario(controller="wave")) == {}
+    assert linear_stability_metrics(Scenario(controller="pf", paper=True)) == {}
+    m = linear_stability_metrics(Scenario(controller="pp", delay_ms=100.0))
+    assert m["linear_stable"] is True and isinstance(m["linear_critical_delay_ms"], float)

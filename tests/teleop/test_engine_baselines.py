@@ -42,6 +42,9 @@ def test_force_reflection_is_transparent_without_delay_and_not_at_200_ms():
     m200 = simulate(Scenario(controller="pf", delay_ms=200.0, duration_s=10.0)).metrics
     assert m0["stable"] and m0["force_error_rms_n"] < 0.2
     assert not m200["stable"] and m200["unstable_reason"].startswith("limit cycle: master torque")
+    # the linear analysis' verdict is in the metrics beside the run's
+    assert m0["linear_stable"] is True and m200["linear_stable"] is False
+    assert m0["linear_critical_delay_ms"] == m200["linear_critical_delay_ms"]
 
 
 @pytest.mark.parametrize("kind", ["pp", "wave"])
