@@ -108,10 +108,13 @@ def test_secured_demo_runs_over_mutual_tls_through_the_proxy(tmp_path, make_cert
     out = tmp_path / "run"
     r = demo("--tls-dir", str(make_certs), "--delay-ms", "50", "--duration", "3", "--no-plots", "--out", str(out))
     assert r.returncode == 0, r.stdout + r.stderr
+    # the secured link carried the run both ways (tracking quality is the plain demo test's: a loaded machine
+    # can make a 3 s run unstable whatever the link)
     m = json.loads((out / "metrics.json").read_text())
-    assert m["stable"] is True and m["measured_delay_ms"]["p50"] >= 50.0
+    assert m["measured_delay_ms"]["p50"] >= 50.0
     s = json.loads((out / "slave_summary.json").read_text())
-    assert s["link"]["accepted"] > 1000 and s["link"]["peer_restarts"] == 0
+    assert s["link"]["accepted"] > 1000 and s["link"]["peer_restarts"] == 0 and s["link_security"]["mtls"]
+    assert json.loads((out / "master_summary.json").read_text())["link"]["accepted"] > 1000
     assert json.loads((out / "netem_stats.json").read_text())["directions"]["up"]["bytes"] > 0
     r = demo("--tls-dir", str(tmp_path / "none"), "--out", str(tmp_path / "x"))
     assert r.returncode == 2 and r.stderr.strip().splitlines() == [
