@@ -332,10 +332,16 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
     code = 0
     try:
         if opts.emulated_drive:
-            emulated = EmulatedDrive(
-                opts.can_channel, opts.node_id, role.make_axis(), interface=opts.can_interface,
-                nominal_period_s=1.0 / role.rate_hz, log_path=opts.can_log,
-            )  # fmt: skip
+            try:
+                emulated = EmulatedDrive(
+                    opts.can_channel, opts.node_id, role.make_axis(), interface=opts.can_interface,
+                    nominal_period_s=1.0 / role.rate_hz, log_path=opts.can_log,
+                )  # fmt: skip
+            except (can.CanError, OSError, ValueError) as exc:
+                raise UsageError(
+                    f"cannot open CAN bus --can-interface {opts.can_interface} --can-channel {opts.can_channel}"
+                    f" for the emulated drive: {exc}"
+                ) from None
         try:
             bus = can.Bus(channel=opts.can_channel, interface=opts.can_interface)
         except (can.CanError, OSError, ValueError) as exc:

@@ -79,7 +79,7 @@ def _open_bus(interface: str, channel: str | None) -> can.BusABC:
     try:
         return can.Bus(interface=interface, channel=channel)
     except (OSError, can.CanError, ValueError, ImportError) as exc:
-        raise UsageError(f"cannot open {interface} channel {channel}: {exc}") from None
+        raise UsageError(f"cannot open --interface {interface} --channel {channel}: {exc}") from None
 
 
 def _scaling_overrides(args: argparse.Namespace) -> dict[str, float]:

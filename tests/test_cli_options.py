@@ -124,6 +124,7 @@ BAD_VALUES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "user_name": (("",), ("a:b", "a\nb")),
     "map_axes": (("delay_ms",), ("delay_ms,nosuch.field", "delay_ms,delay_ms")),
     "choice_list": (("",), ("no-such-controller", "paper,no-such-controller", "paper,,pp")),
+    "can_channel": (("",), ("nosuchdev0",)),  # on socketcan (OPTION_CONTEXT)
     "mechanisms": (("",), ("teleport", "direct,teleport")),
     "param": (("noequals", "slave.reaching.epsilon=abc"), ("nosuch.field=1", "slave.reaching.epsilon=-1")),
 }
@@ -161,6 +162,8 @@ OPTION_KINDS: dict[str, str] = {
     "--dev": "ifname",
     "--mechanisms": "mechanisms",
     "--param": "param",
+    "--can-channel": "can_channel",
+    "--channel": "can_channel",
     "--map": "map_axes",
     "teleop sweep --controller": "choice_list",
     "teleop sweep --delays-ms": "delay_list",
@@ -174,7 +177,11 @@ OPTION_KINDS: dict[str, str] = {
     "--limit": "positive_int",
 }
 # Options that are checked only together with another: that other option, valid.
-OPTION_CONTEXT: dict[str, tuple[str, ...]] = {"--user": ("--password-file", "{tmp}/password")}
+OPTION_CONTEXT: dict[str, tuple[str, ...]] = {
+    "--user": ("--password-file", "{tmp}/password"),
+    "--can-channel": ("--can-interface", "socketcan"),
+    "--channel": ("--interface", "socketcan"),
+}
 TYPE_KINDS: dict[Callable[[str], object], str] = {
     cli_errors.positive_float: "positive_float",
     cli_errors.non_negative_float: "non_negative_float",
@@ -196,8 +203,6 @@ TYPE_NAMES = {"_percent": "percent", "_delays_list": "delay_list", "_interface_n
 
 # Options with no value that can be wrong, and why.
 EXEMPT: dict[str, str] = {
-    "--can-channel": "its meaning is the --can-interface's; a bad one fails to open the bus in one line",
-    "--channel": "as --can-channel (teleop drive)",
     "--rerun-recording-id": "any string is a Rerun recording id",
     "--peer-cn": "any string is a certificate's common name; one no peer has lets no peer publish",
     "--direction": "the running netem instance names its directions and answers an unknown one in one line",
@@ -302,7 +307,7 @@ def test_bad_value_is_one_line_naming_the_option(case, tmp_path):
 def test_every_option_has_bad_values():
     unknown = [f"{cmd.name} {_flag(a)}" for cmd, a in options() if kind_of(cmd, a) is None]
     assert not unknown, f"options without bad values to try (add them to OPTION_KINDS or EXEMPT): {unknown}"
-    assert len(EXEMPT) <= 6, "keep the exemptions few"
+    assert len(EXEMPT) <= 4, "keep the exemptions few"
 
 
 def test_enumeration_reaches_every_command():
