@@ -62,8 +62,10 @@ class Scenario:
     force_noise_std_n: float = 0.0
 
     def __post_init__(self) -> None:
-        if not 0 <= self.delay_ms <= MAX_DELAY_MS:
-            raise ValueError(f"delay_ms: must be in 0..{MAX_DELAY_MS:.0f}, got {self.delay_ms}")
+        if not self.delay_ms >= 0:
+            raise ValueError(f"delay_ms: must be >= 0, got {self.delay_ms}")
+        if not self.delay_ms <= MAX_DELAY_MS:
+            raise ValueError(f"delay_ms: must be <= {MAX_DELAY_MS:.0f}, got {self.delay_ms}")
         if not self.rate_hz <= MAX_RATE_HZ:
             raise ValueError(f"rate_hz: must be <= {MAX_RATE_HZ:g}, got {self.rate_hz}")
         for name in ("duration_s", "rate_hz", "paper_step_s"):
