@@ -6,8 +6,9 @@ same model as a schedule file, but timed from the moment the stations run, not f
 and process control (kill -9, restart). Expectations and their reasons: docs/faults.md.
 
 Per scenario (JSON on stdout, a Markdown table with --markdown FILE):
-  reaction_ms: link faults: age of the newest master state when the slave's hold began (watchdog
-    10 ms + at most one 1 ms cycle); kill of the slave: from the kill to the master's "slave lost";
+  reaction_ms: link faults: age of the newest master state at the first slave cycle of the fault's
+    gap (the run of stale cycles with the oldest state), where the hold begins (watchdog 10 ms + at
+    most one 1 ms cycle when the cycle runs on time); kill of the slave: from the kill to the master's "slave lost";
     drive heartbeat lost: from the drive's kill to the slave's detection;
   torque_step_n: the largest change of the commanded torque in one 1 ms cycle (a row spanning
     skipped deadlines counts per ms), from the injection to the end, on the station that stays up
@@ -192,9 +193,13 @@ def slave_hold(tr: dict[str, np.ndarray], after_unix_s: float) -> dict[str, Any]
         "resumed": bool(w[-1] == 1.0) if w.size else False,
         "longest_rx_age_ms": float(np.nanmax(age[after])) if np.any(after) else None,
     }
-    idx = np.flatnonzero(held)
-    if idx.size:
-        first = idx[0]
+    # the fault's gap: the run of stale cycles with the oldest master state; its first cycle
+    stale = after & (age >= WATCHDOG_MS)
+    if np.any(stale):
+        oldest = int(np.nanargmax(np.where(stale, age, -np.inf)))
+        first = oldest
+        while first > 0 and stale[first - 1]:
+            first -= 1
         out["reaction_ms"] = round(float(age[first]), 3)
         out["injection_to_hold_ms"] = round(float((tr["wall_time_s"][first] - after_unix_s) * 1e3), 1)
         out["reaction_cycle_late_ms"] = round(float(tr["period_error_us"][first]) * 1e-3, 3)
@@ -376,9 +381,14 @@ def scenario_kill_slave(run: Run) -> dict[str, Any]:
     m = run.trace("master")
     s2 = run.trace("slave2")
     assert m is not None
-    after = m["wall_time_s"] >= t
-    lost = np.flatnonzero(after & (m["slave_fresh"] == 0.0))
-    reaction = float((m["wall_time_s"][lost[0]] - t) * 1e3) if lost.size else None
+    # the loss the kill caused: the run of "slave not fresh" cycles that lasts until the restart
+    lost = (m["wall_time_s"] >= t) & (m["wall_time_s"] < t_restart) & (m["slave_fresh"] == 0.0)
+    reaction = None
+    if lost.any():
+        first = int(np.flatnonzero(lost)[-1])
+        while first > 0 and lost[first - 1]:
+            first -= 1
+        reaction = float((m["wall_time_s"][first] - t) * 1e3)
     back = np.flatnonzero((m["wall_time_s"] >= t_restart) & (m["slave_fresh"] == 1.0))
     res: dict[str, Any] = {
         "reaction_ms": round(reaction, 1) if reaction is not None else None,
