@@ -57,6 +57,7 @@ HOLD = SafeHoldParams()
 SLAVE_MAX_FORCE_N = default_slave_drive().rated_force_n * default_slave_drive().max_torque_permille / 1000.0
 TORQUE_STEP_LIMIT_N = HOLD.max_rate_n_per_s / RATE_HZ + 1e-6  # per 1 ms cycle, in and out of the hold
 RPDO_DEADLINE_MS = inspect.signature(DriveClient).parameters["rpdo_deadline_s"].default * 1e3
+STALL_MARGIN_MS = 10.0
 TRACE_TAIL_LIMIT_S = 1.0  # a killed process's trace: readable up to its last second
 SETTLE_S = 3.0  # after both stations exchange data, before the fault
 OBSERVE_S = 5.0  # after the fault (or the restart)
@@ -80,6 +81,7 @@ class Run:
         self.prefix = f"faults/{self.run_dir.name}"
         (self.run_dir / "scenario.toml").write_text(to_toml(Scenario(delay_ms=DELAY_MS, rate_hz=RATE_HZ)))
         self.kills: dict[str, float] = {}
+        self.stopped_unix_s = float("inf")
 
     def _common(self, name: str) -> list[str]:
         return [
@@ -116,7 +118,7 @@ class Run:
                 raise RuntimeError(f"{name}: not ready after {timeout_s:g} s")
             time.sleep(0.05)
 
-    def wait_linked(self, master: str = "master", timeout_s: float = 60.0) -> None:
+    def wait_linked(self, master: str = "master", timeout_s: float = 120.0) -> None:
         """Until the master logs slave data (states flow both ways), then SETTLE_S."""
         log = self.run_dir / f"{master}.log"
         self._wait(lambda: "slave data at" in log.read_text(errors="replace"), master, timeout_s)
@@ -135,6 +137,7 @@ class Run:
         return t
 
     def stop(self) -> None:
+        self.stopped_unix_s = min(self.stopped_unix_s, time.time())
         names = [n for n in self.procs.procs if n.startswith("master")]
         names += [n for n in self.procs.procs if n.startswith("slave")]
         names += [n for n in self.procs.procs if n not in names]
@@ -166,10 +169,15 @@ def torque_step_n(tr: dict[str, np.ndarray], column: str, after_unix_s: float) -
 
 def transition_step_n(tr: dict[str, np.ndarray], after_unix_s: float) -> float:
     """Largest |change| per 1 ms cycle of the slave's torque while it moves in or out of the hold: rows
-    with the blend active or the output not yet the (saturated) controller's, and the row after each."""
-    u, t = tr["u_s"], tr["t"]
+    with the blend active, or the output not yet the law it moves to (the saturated controller's at
+    weight 1, the hold's damping at weight 0), and the row after each. The laws' own changes (the
+    controller's, or -damping x v_s following the robot) are not transitions."""
+    u, t, w = tr["u_s"], tr["t"], tr["hold_weight"]
     law = np.clip(tr["u_ctrl"], -SLAVE_MAX_FORCE_N, SLAVE_MAX_FORCE_N)
-    moving = (tr["wall_time_s"] >= after_unix_s) & ((tr["hold_weight"] < 1.0) | (np.abs(u - law) > 1e-9))
+    hold = -HOLD.damping_nspm * tr["dx_s"]
+    moving = (tr["wall_time_s"] >= after_unix_s) & (
+        ((w > 0.0) & (w < 1.0)) | ((w == 1.0) & (np.abs(u - law) > 1e-9)) | ((w == 0.0) & (np.abs(u - hold) > 1e-9))
+    )
     pairs = moving[:-1] | moving[1:]
     if not np.any(pairs):
         return 0.0
@@ -177,11 +185,13 @@ def transition_step_n(tr: dict[str, np.ndarray], after_unix_s: float) -> float:
     return float(np.max((np.abs(np.diff(u)) / periods)[pairs]))
 
 
-def slave_hold(tr: dict[str, np.ndarray], after_unix_s: float) -> dict[str, Any]:
-    """The slave's hold after the injection: reaction, cycles held, stale cycles not held, recovery."""
+def slave_hold(tr: dict[str, np.ndarray], after_unix_s: float, stop_unix_s: float) -> dict[str, Any]:
+    """The slave's hold after the injection: reaction, cycles held, stale cycles not held, recovery
+    (tracking at full weight in the last 2 s before the processes were stopped)."""
     after = tr["wall_time_s"] >= after_unix_s
     w, age = tr["hold_weight"], tr["rx_age_ms"]
     held = after & (w < 1.0)
+    last_2s = (tr["wall_time_s"] > stop_unix_s - 2.0) & (tr["wall_time_s"] < stop_unix_s)
     # a cycle whose newest master state is at least the watchdog old must be holding (weight falling)
     stale_not_held = int(np.count_nonzero(after & (age >= WATCHDOG_MS) & (w >= 1.0)))
     out: dict[str, Any] = {
@@ -190,7 +200,7 @@ def slave_hold(tr: dict[str, np.ndarray], after_unix_s: float) -> dict[str, Any]
         "stale_cycles_not_held": stale_not_held,
         "reaction_ms": None,
         "injection_to_hold_ms": None,
-        "resumed": bool(w[-1] == 1.0) if w.size else False,
+        "resumed": bool(np.any(last_2s & (w == 1.0))),
         "longest_rx_age_ms": float(np.nanmax(age[after])) if np.any(after) else None,
     }
     # the fault's gap: the run of stale cycles with the oldest master state; its first cycle
@@ -226,9 +236,12 @@ def longest_cycle_gap_ms(run: Run, name: str) -> float | None:
 
 
 def drive_ok(run: Run, name: str) -> bool:
-    """No drive fault, unless the station itself stalled past the drive's RPDO deadline (its CAN link silent)."""
+    """No drive fault, unless the station itself stalled to the drive's RPDO deadline (its CAN link silent).
+
+    A row is stamped at the end of its cycle and the RPDO goes out at the start, so two rows some ms
+    less than the deadline apart can frame RPDOs the deadline apart: within STALL_MARGIN_MS counts."""
     gap = longest_cycle_gap_ms(run, name) or 0.0
-    return drive_faults(run, name) == 0 or gap >= RPDO_DEADLINE_MS
+    return drive_faults(run, name) == 0 or gap >= RPDO_DEADLINE_MS - STALL_MARGIN_MS
 
 
 def dropped(run: Run, *names: str) -> int:
@@ -239,7 +252,7 @@ def link_fault_result(run: Run, t_inj: float, extra: dict[str, Any] | None = Non
     """Measures and checks common to the faults of the link (the slave holds, nothing faults)."""
     tr = run.trace("slave")
     assert tr is not None, "no slave trace"
-    hold = slave_hold(tr, t_inj)
+    hold = slave_hold(tr, t_inj, run.stopped_unix_s)
     step = transition_step_n(tr, t_inj)
     before = {k: v[tr["wall_time_s"] < t_inj] for k, v in tr.items()}
     res = {
@@ -314,7 +327,12 @@ def scenario_loss_10pct(run: Run) -> dict[str, Any]:
         "netem_up_datagrams_lost_pct": round(100.0 * lost / planned, 1) if planned else None,
         "master_states_lost_in_window_pct": round(100.0 * (published - accepted) / published_in_window, 1),
     })  # fmt: skip
-    res["checks"]["loss_is_real"] = 7.0 <= res["master_states_lost_in_window_pct"] <= 13.0
+    # netem dropped 10 % of the datagrams, and at least that share of the states did not arrive
+    # (a loaded machine loses a few more: Zenoh's DROP congestion control, socket buffers)
+    res["checks"]["loss_is_real"] = bool(
+        res["netem_up_datagrams_lost_pct"] is not None and 8.0 <= res["netem_up_datagrams_lost_pct"] <= 12.0
+        and res["master_states_lost_in_window_pct"] >= res["netem_up_datagrams_lost_pct"] - 1.0
+    )
     return res
 
 
@@ -373,7 +391,7 @@ def scenario_kill_slave(run: Run) -> dict[str, Any]:
     t_restart = time.time()
     run.wait_linked()
     log = run.run_dir / "master.log"
-    deadline = time.monotonic() + 60.0
+    deadline = time.monotonic() + 120.0
     while log.read_text().count("slave data at") < 2 and time.monotonic() < deadline:
         time.sleep(0.1)
     time.sleep(OBSERVE_S - SETTLE_S)
@@ -427,7 +445,7 @@ def scenario_netem_restart(run: Run) -> dict[str, Any]:
     time.sleep(0.5)
     run.start_netem("netem2")
     log = run.run_dir / "master.log"
-    deadline = time.monotonic() + 60.0
+    deadline = time.monotonic() + 120.0
     while log.read_text().count("slave data at") < 2 and time.monotonic() < deadline:
         time.sleep(0.1)
     time.sleep(OBSERVE_S)
@@ -455,7 +473,8 @@ def scenario_drive_heartbeat_lost(run: Run) -> dict[str, Any]:
     reaction = (detected - t) * 1e3 if detected is not None else None
     # detected at the first cycle after DRIVE_LOST_HEARTBEATS periods of silence (a late cycle later)
     late_ms = s.get("drive_lost_cycle_late_ms", 0.0)
-    silent_limit_ms = DRIVE_LOST_HEARTBEATS * DRIVE_HEARTBEAT_S * 1e3 + CYCLE_MS + late_ms
+    # ... checked at the end of sync(), after its wait for the TPDOs (0.8 of a period)
+    silent_limit_ms = DRIVE_LOST_HEARTBEATS * DRIVE_HEARTBEAT_S * 1e3 + 1.8 * CYCLE_MS + late_ms
     m = run.trace("master")
     assert m is not None
     res: dict[str, Any] = {

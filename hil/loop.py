@@ -24,6 +24,7 @@ from collections.abc import Callable, Sequence
 from hil.record import TraceWriter
 
 PR_SET_TIMERSLACK = 29
+M_ARENA_MAX = -8  # glibc mallopt parameter
 _HIST_BINS = 100_001  # period-error histogram: 1 us bins up to 100 ms, last bin = overflow
 _MAX_SLEEP_S = 0.02  # sleep in chunks at most this long, so stop() is seen quickly
 
@@ -35,6 +36,21 @@ def set_timer_slack_ns(slack_ns: int = 1) -> bool:
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
         return libc.prctl(PR_SET_TIMERSLACK, ctypes.c_ulong(slack_ns), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def limit_malloc_arenas(count: int = 2) -> bool:
+    """Cap glibc's malloc arenas (mallopt M_ARENA_MAX); False where not possible (not glibc).
+
+    By default glibc adds an arena (up to 8 per core) whenever a thread finds the others locked, and
+    an arena keeps the memory it has touched: a station's Zenoh, writer and drive threads on a loaded
+    machine then grow its resident memory in steps (measured: +10 MB in one minute of a 30-minute
+    soak with multi-second stalls). Call it before the threads start.
+    """
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        return libc.mallopt(M_ARENA_MAX, count) == 1
     except (OSError, AttributeError):
         return False
 

@@ -50,7 +50,7 @@ from hil.cli_errors import (
 from hil.config import ConfigError, load_toml
 from hil.link import PeerLink
 from hil.link_security import PASSWORD_ENV, LinkSecurity, check_dictionary, read_password, read_pem, user_name
-from hil.loop import CycleLoop, TraceQueue
+from hil.loop import CycleLoop, TraceQueue, limit_malloc_arenas
 from hil.record import TraceWriter
 from hil.rerun_log import RerunSink, TeeSink
 from hil.scaling import DriveScaling
@@ -277,6 +277,7 @@ def station_main(
 
     receive_hook builds the hook for --playout-delay-ms (None when not given).
     """
+    limit_malloc_arenas()  # before Zenoh's and the station's threads start
     try:
         opts, _args = parse_options(role, argv)
         config = load_role_config(config_cls, opts.config)

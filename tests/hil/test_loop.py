@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.loop import CycleLoop, TraceQueue
+from hil.loop import CycleLoop, TraceQueue, limit_malloc_arenas
 from hil.record import TraceWriter, read_trace
 
 STATS_KEYS = {"rate_hz", "period_error_p50_us", "period_error_p99_us", "overruns", "cpu_percent"}
@@ -146,3 +146,9 @@ def test_trace_queue_counts_drops_when_full(tmp_path: Path) -> None:
     gate.set()
     q.close()
     assert len(read_trace(tmp_path / "t.arrows")["k"]) == results.count(True)
+
+
+def test_malloc_arenas_can_be_capped_on_glibc():
+    if not os.path.exists("/lib/x86_64-linux-gnu/libc.so.6") and not os.path.exists("/usr/lib/libc.so.6"):
+        pytest.skip("not a glibc system")
+    assert limit_malloc_arenas(2) is True
