@@ -207,8 +207,8 @@ def slave_hold(tr: dict[str, np.ndarray], after_unix_s: float, stop_unix_s: floa
     stale = after & (age >= WATCHDOG_MS)
     if np.any(stale):
         oldest = int(np.nanargmax(np.where(stale, age, -np.inf)))
-        first = oldest
-        while first > 0 and stale[first - 1]:
+        first = oldest  # (a gap the machine's load had opened before the injection counts from its start)
+        while first > 0 and age[first - 1] >= WATCHDOG_MS:
             first -= 1
         out["reaction_ms"] = round(float(age[first]), 3)
         out["injection_to_hold_ms"] = round(float((tr["wall_time_s"][first] - after_unix_s) * 1e3), 1)
@@ -462,7 +462,8 @@ def scenario_drive_heartbeat_lost(run: Run) -> dict[str, Any]:
     channel = ["--can-interface", "udp_multicast", "--can-channel", UDP_GROUP]
     run.procs.start("drive", [*run.wrapper, sys.executable, "-m", "teleop", "drive", "--side", "slave",
                               "--interface", "udp_multicast", "--channel", UDP_GROUP, "--node-id", "1"])  # fmt: skip
-    time.sleep(1.0)
+    drive_log = run.run_dir / "drive.log"
+    run._wait(lambda: "ready" in drive_log.read_text(errors="replace"), "drive", 120.0)
     _linked(run, slave_extra=("--external-drive", *channel))
     t = run.kill("drive")
     code = run.procs.procs["slave"].wait(30)
