@@ -30,13 +30,12 @@ def test_watchdog_holds_then_resumes_after_master_restart(launcher, tmp_path):
     prefix = f"test/{port}"
     common = ["--prefix", prefix]
     slave = launcher.start(
-        "slave", "slave_station", "--listen", f"tcp/127.0.0.1:{port}", "--duration", "10",
-        "--out", str(tmp_path / "s"), *common,
-    )  # fmt: skip
+        "slave", "slave_station", "--listen", f"tcp/127.0.0.1:{port}", "--out", str(tmp_path / "s"), *common
+    )  # runs until stopped: a slow start of a master on a loaded machine must not outlast it
     m1 = launcher.start(
         "m1", "master_station", "--connect", f"tcp/127.0.0.1:{port}", "--out", str(tmp_path / "m1"), *common
     )
-    wait_for(tmp_path / "m1" / "master_trace.arrows")
+    wait_for(tmp_path / "m1" / "master_trace.arrows", timeout_s=60.0)
     time.sleep(3.0)
     m1.kill()
     m1.wait()
@@ -45,7 +44,8 @@ def test_watchdog_holds_then_resumes_after_master_restart(launcher, tmp_path):
         "m2", "master_station", "--connect", f"tcp/127.0.0.1:{port}", "--duration", "3",
         "--out", str(tmp_path / "m2"), *common,
     )  # fmt: skip
-    assert m2.wait(30) == 0, launcher.log("m2")
+    assert m2.wait(60) == 0, launcher.log("m2")
+    slave.send_signal(signal.SIGTERM)
     assert slave.wait(30) == 0, launcher.log("slave")
 
     summary = json.loads((tmp_path / "s" / "slave_summary.json").read_text())
