@@ -25,8 +25,14 @@ def test_report_of_a_simulate_run(tmp_path, capsys):
     report = (run / "report.md").read_text()
     metrics = json.loads((run / "metrics.json").read_text())
     assert report.startswith("# Run run\n") and "offline engine, T = 100 ms" in report
-    for key in metrics:  # every metric is in the table
-        assert f"| {key} |" in report
+    for key, value in metrics.items():  # every metric is in the table; a nested one by its dotted names
+        if isinstance(value, dict):
+            assert all(f"| {key}.{sub}" in report for sub in value), key
+        else:
+            assert f"| {key} |" in report
+    assert f"| passivity.energy_min_j | {metrics['passivity']['energy_min_j']:.4g} |" in report
+    negative = "true" if metrics["passivity"]["delay_aligned"]["negative"] else "false"
+    assert f"| passivity.delay_aligned.negative | {negative} |" in report
     assert f"| position_error_rms_m | {metrics['position_error_rms_m']:.4g} |" in report
     for png in ("positions_forces.png", "errors.png", "control.png"):
         assert (run / png).stat().st_size > 10_000
