@@ -39,7 +39,11 @@ def test_both_stations_stream_one_decimated_recording_to_a_viewer(launcher, tmp_
         time.sleep(1.0)
     finally:
         server.send_signal(signal.SIGINT)
-        server.wait(20)
+        try:  # a server slow to stop must not hide the demo's own failure; the saved file is checked below
+            server.wait(30)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait()
     reader = rrc.RrdReader(str(live))
     assert {rec.recording_id for rec in reader.recordings()} == {out.name}
     rows: dict[str, int] = {}
