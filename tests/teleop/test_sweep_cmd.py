@@ -117,11 +117,13 @@ def test_resume_runs_only_the_cases_not_done(tmp_path):
 
 def test_ctrl_c_keeps_the_cases_done_and_resume_finishes(tmp_path):
     out = tmp_path / "sw"
-    # cases of about 0.8 s each (20 s at about 26x real time), so the sweep is still running when Ctrl-C comes
+    # Ctrl-C in a terminal: SIGINT at its default in the sweep, even where the tests themselves run with it
+    # ignored (a background job of a non-interactive shell, e.g. `bash .ci/run &`)
     p = subprocess.Popen(
-        [sys.executable, "-m", "teleop", "sweep", "--delays-ms", "0:700:100", "--duration", "20", "--workers", "1",
+        [sys.executable, "-m", "teleop", "sweep", "--delays-ms", "0:700:100", "--duration", "6", "--workers", "1",
          "--no-plots", "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )  # fmt: skip
     try:
         deadline = time.monotonic() + 60
