@@ -24,7 +24,6 @@ carries nothing, both ways: the slave's watchdog then puts it in its safe hold, 
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -107,7 +106,7 @@ def simulate(sc: Scenario, through_can: bool = False, outages: Sequence[tuple[fl
         for k in range(steps):
             sd, estimate, _ = to_master.receive(k)
             if estimate is not None:
-                sd = dataclasses.replace(sd, estimate=estimate)
+                sd = sd._replace(estimate=estimate)
             fb = master_dev.read()
             xm, vm, fh = fb.position_m, fb.velocity_mps, fb.force_n
             ms = master.step(k, xm, vm, fh, sd)
@@ -116,7 +115,7 @@ def simulate(sc: Scenario, through_can: bool = False, outages: Sequence[tuple[fl
             to_slave.send(k, MasterSample(xm, vm, fh, cm.wave), ms.report)
             md, target, age = to_slave.receive(k)
             if target is not None:
-                md = dataclasses.replace(md, target=target)
+                md = md._replace(target=target)
             fb = slave_dev.read()
             xs, vs, fe = fb.position_m, fb.velocity_mps, fb.force_n
             ss = slave.step(k, xs, vs, fe, md, age < watchdog_periods)

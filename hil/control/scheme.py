@@ -21,11 +21,10 @@ import dataclasses
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 
-@dataclass(frozen=True, slots=True)
-class ImpedanceModel:
+class ImpedanceModel(NamedTuple):
     """f = M a + B v + K x + f_0: mass_kg (kg), damping_nspm (N s/m), stiffness_npm (N/m), offset_n f_0 (N;
     -K x_w for a spring engaged from x_w). The slave's environment estimate and the master's target."""
 
@@ -35,8 +34,7 @@ class ImpedanceModel:
     offset_n: float = 0.0
 
 
-@dataclass(frozen=True, slots=True)
-class SlaveSample:
+class SlaveSample(NamedTuple):
     """The slave's state as the master receives it: x_s (m), dx_s (m/s), f_e (N), wave v_s (sqrt(W)), and
     the slave's newest environment estimate when it runs one (None otherwise)."""
 
@@ -47,8 +45,7 @@ class SlaveSample:
     estimate: ImpedanceModel | None = None
 
 
-@dataclass(frozen=True, slots=True)
-class MasterSample:
+class MasterSample(NamedTuple):
     """The master's state as the slave receives it: x_m (m), dx_m (m/s), f_h (N), wave u_m (sqrt(W)), and the
     newest target impedance the master reported (None: it reports none)."""
 
@@ -63,8 +60,7 @@ SLAVE_AT_REST = SlaveSample()
 MASTER_AT_REST = MasterSample()
 
 
-@dataclass(frozen=True, slots=True)
-class MasterInput:
+class MasterInput(NamedTuple):
     """What a master law sees each period: x_m (m), dx_m (m/s), f_h (N) sensed now, dt_s (s) since its
     previous step (longer than a period after an overrun), and the newest slave sample."""
 
@@ -75,8 +71,7 @@ class MasterInput:
     slave: SlaveSample = SLAVE_AT_REST
 
 
-@dataclass(frozen=True, slots=True)
-class SlaveInput:
+class SlaveInput(NamedTuple):
     """What a slave law sees each period: x_s (m), dx_s (m/s), f_e (N) sensed now, dt_s (s) since its
     previous step, and the newest master sample."""
 
@@ -87,8 +82,7 @@ class SlaveInput:
     master: MasterSample = MASTER_AT_REST
 
 
-@dataclass(frozen=True, slots=True)
-class Command:
+class Command(NamedTuple):
     """What a law commands: u_n the actuator force (N); s its sliding or error variable (for the record);
     wave the wave variable to send (0 when the scheme has none); target the impedance the side renders
     (for the record; None when it renders none); report an impedance model for the peer (the master's

@@ -21,7 +21,7 @@ idealised). Third-party devices register a factory under the entry-point group `
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 
 class DeviceError(Exception):
@@ -51,8 +51,7 @@ class Loss:
     silent_s: float
 
 
-@dataclass(frozen=True, slots=True)
-class Feedback:
+class Feedback(NamedTuple):
     """One period's feedback: position_m (m), velocity_mps (m/s), force_n (N, the force sensor), torque_n
     (N, the force the actuator applied), statusword (a drive's 0x6041; 0 otherwise), complete (False when
     part of it did not arrive in time: the missing values are the last ones)."""

@@ -9,14 +9,13 @@ the offline engine both drive a `ServoAxis`, so they share timing and quantisati
 from __future__ import annotations
 
 import random
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from hil.device.scaling import DriveScaling
 from hil.plant.world import World
 
 
-@dataclass(frozen=True)
-class RawFeedback:
+class RawFeedback(NamedTuple):
     """One SYNC's feedback in drive units (see `hil.device.scaling`)."""
 
     position_counts: int

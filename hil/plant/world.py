@@ -11,11 +11,10 @@ from __future__ import annotations
 import cmath
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 
-@dataclass(frozen=True)
-class WorldSample:
+class WorldSample(NamedTuple):
     """What the drive's sensors see at one instant (SI units)."""
 
     time_s: float

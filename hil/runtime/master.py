@@ -9,7 +9,7 @@ sample and the drive's feedback, the engine with its modelled channel and device
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from hil.control.scheme import Command, ImpedanceModel, MasterInput, Scheme, SlaveSample
 from hil.runtime.clamp import clamp
@@ -17,8 +17,7 @@ from hil.runtime.clamp import clamp
 REPORT_EVERY = 10  # periods between impedance reports (the target moves at a bounded rate)
 
 
-@dataclass(frozen=True, slots=True)
-class MasterStep:
+class MasterStep(NamedTuple):
     """One period's result: u_n the force to command (N, clamped to the device's limit); command the
     law's; report the impedance to send the slave now (None: none this period)."""
 

@@ -11,7 +11,7 @@ The slave station and the offline engine both run this code: the station with Ze
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from hil.control.env_estimator import EnvEstimator, EnvEstimatorParams
 from hil.control.scheme import Command, ImpedanceModel, MasterSample, Scheme, SlaveInput
@@ -22,8 +22,7 @@ from hil.runtime.safe_hold import SafeHold, SafeHoldParams
 REPORT_EVERY = 10  # periods between environment estimate reports
 
 
-@dataclass(frozen=True, slots=True)
-class SlaveStep:
+class SlaveStep(NamedTuple):
     """One period's result: u_n the force to command (N: the law's, clamped, blended with the safe hold);
     u_law_n the clamped law's; command the law's; estimate the environment estimate now (None without an
     estimator); report the estimate to send the master now (None: none this period)."""
