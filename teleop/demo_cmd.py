@@ -34,8 +34,8 @@ from teleop.simulate_cmd import add_scenario_arguments, check_measurable, scenar
 
 EXTRA_SUMMARY = (
     ("measured_delay_ms", "measured delay p50/p99/max (ms)"),
-    ("loop.master", "master loop p50/p99 (us), overruns"),
-    ("loop.slave", "slave loop p50/p99 (us), overruns"),
+    ("loop.master", "master loop p50/p99 (us), work p50/p99 (us), overruns"),
+    ("loop.slave", "slave loop p50/p99 (us), work p50/p99 (us), overruns"),
 )
 
 
@@ -215,7 +215,7 @@ def run(args: argparse.Namespace) -> int:
         elif value:
             print(
                 f"  {label:<28} {value['period_error_p50_us']:.0f} / {value['period_error_p99_us']:.0f}, "
-                f"{value['overruns']} of {value['cycles']}"
+                f"{value['work_p50_us']:.0f} / {value['work_p99_us']:.0f}, {value['overruns']} of {value['cycles']}"
             )
     return 0 if status == "completed" else 1 if status.startswith("failed") else 130
 

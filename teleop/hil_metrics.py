@@ -41,7 +41,10 @@ from teleop.scenario import Scenario
 
 # what each station writes into the run directory
 STATION_FILES = tuple(f"{role}_{kind}" for role in ("master", "slave") for kind in ("trace.arrows", "summary.json"))
-LOOP_KEYS = ("rate_hz", "period_error_p50_us", "period_error_p99_us", "overruns", "cpu_percent", "cycles")
+LOOP_KEYS = (
+    "rate_hz", "period_error_p50_us", "period_error_p99_us", "work_p50_us", "work_p99_us", "overruns", "cpu_percent",
+    "cycles",
+)  # fmt: skip
 
 
 def _load(run_dir: Path, role: str) -> tuple[dict[str, np.ndarray] | None, dict[str, Any], str | None]:

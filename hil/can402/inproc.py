@@ -32,22 +32,14 @@ _channels_lock = threading.Lock()
 
 
 def copy_message(msg: can.Message, timestamp: float, channel: Any, is_rx: bool = True) -> can.Message:
-    """A copy of msg (the sender may reuse its Message) stamped `timestamp` (s), on `channel`."""
+    """A copy of msg (the sender may reuse its Message) stamped `timestamp` (s), on `channel`.
+
+    Positional arguments and a fresh bytearray (which Message keeps as it is): about half the time of the
+    same call with keywords, and a station copies several frames every period."""
     return can.Message(
-        timestamp=timestamp,
-        arbitration_id=msg.arbitration_id,
-        is_extended_id=msg.is_extended_id,
-        is_remote_frame=msg.is_remote_frame,
-        is_error_frame=msg.is_error_frame,
-        channel=channel,
-        dlc=msg.dlc,
-        data=bytes(msg.data),
-        is_fd=msg.is_fd,
-        is_rx=is_rx,
-        bitrate_switch=msg.bitrate_switch,
-        error_state_indicator=msg.error_state_indicator,
-        check=False,
-    )
+        timestamp, msg.arbitration_id, msg.is_extended_id, msg.is_remote_frame, msg.is_error_frame, channel,
+        msg.dlc, bytearray(msg.data), msg.is_fd, is_rx, msg.bitrate_switch, msg.error_state_indicator,
+    )  # fmt: skip
 
 
 class InProcessBus(can.BusABC):

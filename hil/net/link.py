@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from hil.net import wire
+from hil.net.sender import Sender
 
 if TYPE_CHECKING:
     import zenoh
@@ -238,6 +239,7 @@ class PeerLink:
             "congestion_control": zenoh.CongestionControl.DROP,
         }
         self._closers: list[Callable[[], None]] = []
+        self._sender = Sender(f"{role}-sender")
         self._state_pub = session.declare_publisher(wire.state_key(prefix, role), **qos)
         self._closers.append(self._state_pub.undeclare)
         self._impedance_pub = session.declare_publisher(wire.impedance_key(prefix, role), **qos)
@@ -272,19 +274,21 @@ class PeerLink:
         return self.state_inbox.newest
 
     def publish(self, state: wire.MasterState | wire.SlaveState) -> int:
-        """Publish own state stamped with boot_id, the next seq and time.time_ns(); return the seq."""
+        """Publish own state stamped with boot_id, the next seq and time.time_ns(); return the seq.
+
+        The put itself happens on the link's sender thread (`hil.net.sender`), tens of microseconds later."""
         if self._own_type != state.MSG_TYPE:
             raise TypeError(f"a {self.role} link cannot publish {type(state).__name__}")
         self._state_seq += 1
-        self._state_pub.put(wire.encode(state, boot_id=self.boot_id, seq=self._state_seq, send_time_ns=time.time_ns()))
+        payload = wire.encode(state, boot_id=self.boot_id, seq=self._state_seq, send_time_ns=time.time_ns())
+        self._sender.send(self._state_pub.put, payload)
         return self._state_seq
 
     def publish_impedance(self, report: wire.ImpedanceReport) -> int:
-        """Publish an impedance report (stamped like `publish`); return its seq."""
+        """Publish an impedance report (stamped like `publish`, sent in order with the states); return its seq."""
         self._impedance_seq += 1
-        self._impedance_pub.put(
-            wire.encode(report, boot_id=self.boot_id, seq=self._impedance_seq, send_time_ns=time.time_ns())
-        )
+        payload = wire.encode(report, boot_id=self.boot_id, seq=self._impedance_seq, send_time_ns=time.time_ns())
+        self._sender.send(self._impedance_pub.put, payload)
         return self._impedance_seq
 
     def take_impedance(self) -> Received | None:
@@ -292,9 +296,9 @@ class PeerLink:
         return self.impedance_inbox.newest
 
     def counters(self) -> dict[str, int]:
-        """Receive counters of the peer state (flat) plus liveliness events."""
+        """Receive counters of the peer state (flat), liveliness events and the sender's counters."""
         out = self.state_inbox.counters()
-        out.update(peer_appeared=self.peer_appeared, peer_lost=self.peer_lost)
+        out.update(peer_appeared=self.peer_appeared, peer_lost=self.peer_lost, **self._sender.counters())
         return out
 
     def close(self) -> None:
@@ -304,6 +308,7 @@ class PeerLink:
         self._closed = True
         import zenoh  # here, not at module level: the stations' parsers (peer_of) start without Zenoh
 
+        self._sender.close()  # first: what is queued goes out before the publishers go
         for undeclare in reversed(self._closers):
             with contextlib.suppress(zenoh.ZError):  # session closed first: its entities are gone
                 undeclare()

@@ -2,7 +2,8 @@
 
 Deadline k is `start_ns + k * period_ns`. The runner sleeps until `spin_us` before the deadline
 (time.sleep is clock_nanosleep on Linux; the thread's timer slack is set to 1 ns) and spins the
-rest. Period error = actual cycle start - deadline. A cycle that ends after the next deadline is
+rest. Period error = actual cycle start - deadline; work = cycle end - cycle start (the control
+thread's time per cycle, the wait excluded). A cycle that ends after the next deadline is
 an overrun: the runner counts it and skips to the first deadline still in the future (it does not
 run the missed cycles in a burst); the skipped deadlines are counted too.
 
@@ -107,7 +108,9 @@ class CycleLoop:
 
     def _reset_stats(self) -> None:
         self._hist = [0] * _HIST_BINS
+        self._work_hist = [0] * _HIST_BINS
         self._max_err_ns = 0
+        self._max_work_ns = 0
         self.cycles = 0
         self.overruns = 0
         self.skipped = 0
@@ -123,7 +126,7 @@ class CycleLoop:
         old_switch = sys.getswitchinterval()
         if self.switch_interval_s is not None:
             sys.setswitchinterval(self.switch_interval_s)
-        period, spin, hist, top = self.period_ns, self.spin_ns, self._hist, _HIST_BINS - 1
+        period, spin, hist, work_hist, top = self.period_ns, self.spin_ns, self._hist, self._work_hist, _HIST_BINS - 1
         cycle, now = self.cycle, time.monotonic_ns
         thread_cpu0, process_cpu0 = time.thread_time(), time.process_time()
         start = now() + period
@@ -144,6 +147,10 @@ class CycleLoop:
                 self.cycles += 1
                 cycle(k, deadline)
                 done = now()
+                work = done - t
+                work_hist[min(work // 1000, top)] += 1
+                if work > self._max_work_ns:
+                    self._max_work_ns = work
                 k += 1
                 deadline += period
                 if done > deadline:
@@ -168,13 +175,13 @@ class CycleLoop:
         while now() < deadline:
             pass
 
-    def _percentile_us(self, q: float) -> float:
+    def _percentile_us(self, q: float, hist: list[int] | None = None) -> float:
         n = self.cycles
         if n == 0:
             return 0.0
         rank = max(1, math.ceil(q * n))
         seen = 0
-        for b, c in enumerate(self._hist):
+        for b, c in enumerate(self._hist if hist is None else hist):
             seen += c
             if seen >= rank:
                 return float(b)
@@ -183,7 +190,8 @@ class CycleLoop:
     def stats(self) -> dict[str, float]:
         """{rate_hz, period_error_p50_us, period_error_p99_us, overruns, cpu_percent} plus extras.
 
-        Percentiles have 1 us resolution (floor). cpu_percent is the control thread's CPU time
+        work_*_us: the control thread's time per cycle, from its start to the end of its work (the wait
+        excluded). Percentiles have 1 us resolution (floor). cpu_percent is the control thread's CPU time
         over wall time; process_cpu_percent counts all threads (can exceed 100 on several cores).
         """
         wall = self._wall_s
@@ -197,6 +205,9 @@ class CycleLoop:
             "skipped_deadlines": self.skipped,
             "overrun_fraction": self.overruns / self.cycles if self.cycles else 0.0,
             "period_error_max_us": self._max_err_ns / 1000,
+            "work_p50_us": self._percentile_us(0.50, self._work_hist),
+            "work_p99_us": self._percentile_us(0.99, self._work_hist),
+            "work_max_us": self._max_work_ns / 1000,
             "process_cpu_percent": 100.0 * self._process_cpu_s / wall if wall else 0.0,
             "duration_s": wall,
         }

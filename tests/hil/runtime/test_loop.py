@@ -29,6 +29,23 @@ def test_stats_keys_and_sanity() -> None:
     assert stats["overruns"] >= 0 and stats["cycles"] <= 0.3 * 500 + 1
 
 
+def test_work_per_cycle_counts_the_cycle_and_not_the_wait() -> None:
+    """Each cycle spins 400 us: its work is at least that; at 200 Hz the waits (5 ms) are not in it."""
+    spans: list[int] = []
+
+    def cycle(k: int, deadline_ns: int) -> None:
+        t0 = time.monotonic_ns()
+        while time.monotonic_ns() - t0 < 400_000:
+            pass
+        spans.append(time.monotonic_ns() - t0)
+
+    stats = CycleLoop(cycle, rate_hz=200.0, duration_s=0.3).run()
+    assert stats["cycles"] == len(spans) > 0
+    # the work of a cycle contains its spin (1 us bins, floor); a wait counted in would make it >= 4600 us
+    assert 400 <= stats["work_p50_us"] <= stats["work_p99_us"] <= stats["work_max_us"]
+    assert stats["work_p50_us"] < min(spans) / 1000 + 4000
+
+
 def test_deadlines_are_absolute_and_start_is_not_early() -> None:
     seen: list[tuple[int, int, int]] = []
 
