@@ -70,7 +70,10 @@ def test_teleop_drive_command_on_udp_multicast(netns: str) -> None:
         "from hil.can402 import DriveClient\n"
         "from hil.device.scaling import DriveScaling\n"
         "bus = can.Bus(interface='udp_multicast', channel='239.74.163.2')\n"
-        "c = DriveClient(bus, 9, DriveScaling(rated_force_n=10.0), feedback_timeout_s=1.0)\n"
+        # deadlines of seconds: this test is about the transport; a loaded machine stalls the client for more
+        # than the default 0.1 s RPDO deadline (the drive then faults, as it should), see test_can402_monitoring
+        "c = DriveClient(bus, 9, DriveScaling(rated_force_n=10.0), feedback_timeout_s=1.0,\n"
+        "                rpdo_deadline_s=5.0, heartbeat_timeout_s=5.0)\n"
         "c.setup()\n"
         "fbs = []\n"
         "for k in range(300):\n"
