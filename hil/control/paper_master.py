@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from hil.control.scheme import SLAVE_AT_REST, Command, ImpedanceModel, MasterInput, SlaveSample
 from hil.control.sliding import Bounds, ReachingLaw
@@ -48,8 +49,7 @@ class MasterControllerParams:
         self.reaching.check("reaching")
 
 
-@dataclass(frozen=True)
-class MasterTerms:
+class MasterTerms(NamedTuple):
     """The terms of one step: u_m (N) = u0 + u1; s the sliding variable (m/s); k_c the gain K_cm (m/s^2)."""
 
     u_n: float
@@ -71,6 +71,7 @@ class MasterController:
         self.m_hat = p.mass_bounds.geometric_mean
         self.b_hat = p.damping_bounds.mean
         self._r = p.mass_bounds.ratio_sqrt
+        self._damping_spread = p.damping_bounds.half_width / p.mass_bounds.min  # of eq. (15), 1/s
         self.reset()
 
     def reset(self) -> None:
@@ -135,7 +136,7 @@ class MasterController:
         return r * (
             p.eta1
             + (r + 1.0) * abs(f_h) / t.mass_kg
-            + (p.damping_bounds.half_width / p.mass_bounds.min + abs(t.damping_nspm / t.mass_kg) * (r + 1.0))
+            + (self._damping_spread + abs(t.damping_nspm / t.mass_kg) * (r + 1.0))
             * abs(v)
             + spring
         )

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from hil.control.scheme import Command, ImpedanceModel, SlaveInput
 from hil.control.sliding import Bounds, ReachingLaw
@@ -45,8 +46,7 @@ class SlaveControllerParams:
         self.reaching.check("reaching")
 
 
-@dataclass(frozen=True)
-class SlaveTerms:
+class SlaveTerms(NamedTuple):
     """The terms of one step: u_s (N) = u0 + u1; s the sliding variable (m); e, de the tracking error (m, m/s);
     k_c = K_cs."""
 
@@ -68,6 +68,7 @@ class SlaveController:
         self.b_hat = params.damping_bounds.mean
         self._r = params.mass_bounds.ratio_sqrt
         self._c = 1.0 / (params.beta * params.gamma)
+        self._damping_spread = params.damping_bounds.half_width / params.mass_bounds.min  # of eq. (23), 1/s
 
     def sliding_variable(self, e: float, de: float) -> float:
         """Eq. (18)."""
@@ -89,7 +90,7 @@ class SlaveController:
         p = self.params
         r = self._r
         return r * (
-            p.eta2 + (r + 1.0) * abs(a_m) + p.damping_bounds.half_width / p.mass_bounds.min * abs(v_s)
+            p.eta2 + (r + 1.0) * abs(a_m) + self._damping_spread * abs(v_s)
         ) + self._c * (r + 1.0) * abs(de) ** (2.0 - p.gamma)
 
     def step(self, inp: SlaveInput) -> Command:

@@ -12,6 +12,7 @@ monitoring too (docs/drives.md).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -56,9 +57,9 @@ class ForceSensor:
         """The struct format character of the object (e.g. "h")."""
         return FORCE_TYPES[self.type][0]
 
-    @property
+    @functools.cached_property
     def count_range(self) -> tuple[int, int]:
-        """The smallest and the largest count the object holds."""
+        """The smallest and the largest count the object holds (read at every sample: computed once)."""
         return FORCE_TYPES[self.type][1], FORCE_TYPES[self.type][2]
 
 

@@ -73,11 +73,9 @@ class ServoAxis:
             force += self._rng.gauss(0.0, self.force_noise_std_n)
         sc = self.scaling
         return RawFeedback(
-            position_counts=sc.position_counts(s.position_m),
-            velocity_counts=sc.velocity_counts(s.velocity_mps),
-            torque_permille=self.torque_permille if self.torque_enabled else 0,
-            force_counts=sc.force_counts(force),
-        )
+            sc.position_counts(s.position_m), sc.velocity_counts(s.velocity_mps),
+            self.torque_permille if self.torque_enabled else 0, sc.force_counts(force),
+        )  # fmt: skip
 
     def latch(self, target_permille: int) -> None:
         """Latch a target torque (per mille of rated), saturated at the max torque."""

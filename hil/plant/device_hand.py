@@ -25,11 +25,11 @@ class DeviceHandWorld(CoupledBody):
         return self.operator.force_n(t_s)
 
     def sense(self) -> WorldSample:
-        b, hand = self.body, self.hand
-        f_h = self.external_force_n(self.time_s) - (
-            hand.mass_kg * self.acceleration() + hand.damping_nspm * b.velocity_mps + hand.stiffness_npm * b.position_m
-        )
-        return WorldSample(self.time_s, b.position_m, b.velocity_mps, f_h)
+        b, hand, t = self.body, self.hand, self._time_s
+        f_star = self.external_force_n(t)  # once: the acceleration below is CoupledBody.acceleration with it
+        a = b.acceleration(self.actuator_n + f_star)
+        f_h = f_star - (hand.mass_kg * a + hand.damping_nspm * b.velocity_mps + hand.stiffness_npm * b.position_m)
+        return WorldSample(t, b.position_m, b.velocity_mps, f_h)
 
 
 def paper_device() -> Impedance:
