@@ -349,7 +349,8 @@ class Cia402Drive:
         return route(bytes(msg.data))
 
     def _transmit(self, cob_id: int, data: bytes) -> None:
-        self._send(can.Message(arbitration_id=cob_id, data=data, is_extended_id=False))
+        # positional (timestamp, arbitration_id, is_extended_id): half the time of keywords, several times a period
+        self._send(can.Message(0.0, cob_id, False, data=data))
 
     def _on_nmt(self, data: bytes) -> str:
         if len(data) != 2:
