@@ -5,12 +5,14 @@ from __future__ import annotations
 import json
 import signal
 import socket
+import threading
 import time
 
 import pytest
 
 from netem.tc import kernel_has_netem
 from tests.netem.helpers import TcpSink, free_port, netem, start_netem
+from tests.waiting import wait_for
 
 
 @pytest.mark.parametrize(
@@ -115,9 +117,20 @@ def test_proxy_schedule_file_changes_delay_while_running(tmp_path) -> None:
                               f"tcp/127.0.0.1:{free_port()}", "--delay-ms", "50", "--schedule", str(schedule))
     try:
         assert "ready" in ready
-        time.sleep(1.5)
+        # the proxy logs each change it applies (to stderr): wait for the schedule's last one
+        lines: list[str] = []
+        reader = threading.Thread(target=lambda: lines.extend(iter(proc.stderr.readline, "")), daemon=True)
+        reader.start()
+        wait_for(lambda: any("schedule@0.4s set" in line for line in lines) or proc.poll() is not None, 60,
+                 "the proxy applying the schedule's last change")  # fmt: skip
+        rest: list[str] = []  # stdout read here too: communicate() would read the stderr `reader` reads
+        writer = threading.Thread(target=lambda: rest.append(proc.stdout.read()), daemon=True)
+        writer.start()
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=30)
+        proc.wait(30)
+        writer.join(30)
+        reader.join(30)
+        out = rest[0]
         final = json.loads(out.strip().splitlines()[-1])
         assert proc.returncode == 0
         assert [c["source"] for c in final["changes"]] == ["schedule@0.2s", "schedule@0.4s"]

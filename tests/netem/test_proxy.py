@@ -15,6 +15,7 @@ from hil.net.errors import LinkConfigError
 from netem.model import LinkParams, NetemModel
 from netem.proxy import Proxy, parse_endpoint
 from tests.netem.helpers import TcpSink, free_port
+from tests.waiting import wait_for
 
 
 def _tcp_proxy(upstream_port: int, params: LinkParams, **kw) -> tuple[Proxy, int]:
@@ -70,8 +71,7 @@ def test_runtime_change_takes_effect_on_a_live_connection() -> None:
         with socket.create_connection(("127.0.0.1", port)) as c:
             c.sendall(b"a")
             sink.wait_bytes(1)
-            proxy.model.apply({"delay_ms": 0.0}, source="test")
-            time.sleep(0.05)
+            proxy.model.apply({"delay_ms": 0.0}, source="test")  # in force when it returns (under the model's lock)
             t0 = time.monotonic_ns()
             c.sendall(b"b")
             sink.wait_bytes(2)
@@ -89,14 +89,15 @@ def test_outage_holds_the_stream_then_releases_it() -> None:
         with socket.create_connection(("127.0.0.1", port)) as c:
             c.sendall(b"before")
             sink.wait_bytes(6)
+            n_before = len(sink.chunks)  # every chunk so far is of "before"
             proxy.model.apply({"outage_s": 0.5}, source="test")
             t0 = time.monotonic_ns()
             c.sendall(b"during")
-            time.sleep(0.2)
-            assert sink.data() == b"before"  # held while the link is down
             sink.wait_bytes(12)
         assert sink.data() == b"beforeduring"
-        assert sink.chunks[-1][0] - t0 >= 400_000_000
+        # held while the link was down: not a byte of "during" arrived within 400 ms of the send (the 0.5 s
+        # outage began before it)
+        assert min(t for t, _ in sink.chunks[n_before:]) - t0 >= 400_000_000
         assert proxy.stats()["directions"]["up"]["counts"]["outage_held"] >= 1
     finally:
         proxy.stop()
@@ -185,10 +186,13 @@ def test_udp_bound_drops_and_counts() -> None:
     try:
         for _ in range(300):  # bound: 125 B/s x 0.55 s + 64 KiB, about 131 datagrams of 500 B
             client.sendto(b"z" * 500, ("127.0.0.1", port))
-            time.sleep(0.0002)
-        time.sleep(0.3)
-        up = proxy.stats()["directions"]["up"]
-        assert up["dropped_at_bound"] >= 100 and up["bound_hits"] == up["dropped_at_bound"]
+            time.sleep(0.0002)  # paces the sender
+
+        def dropped() -> bool:  # at least 100 dropped, and every hit of the bound a drop (UDP never blocks)
+            up = proxy.stats()["directions"]["up"]
+            return up["dropped_at_bound"] >= 100 and up["bound_hits"] == up["dropped_at_bound"]
+
+        wait_for(dropped, 30, "100 datagrams dropped at the bound, each counted once as a bound hit")
     finally:
         proxy.stop()
         client.close()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import re
+import threading
 import time
 
 from teleop.progress import Progress, format_duration
@@ -49,9 +50,8 @@ def test_ticking_keeps_the_line_moving_while_an_item_runs():
         p.advance("first")
     assert out.getvalue().count("\r") >= 3
     assert re.search(r"0/2, \d+ s elapsed, estimating", out.getvalue())
-    frozen = out.getvalue()
-    time.sleep(0.05)
-    assert out.getvalue() == frozen  # the ticker stops at the end of the block
+    # the ticker stops at the end of the block: its thread is gone (joined), nothing else writes the line
+    assert not [t for t in threading.enumerate() if t.name == "progress"]
 
 
 def test_durations():

@@ -114,6 +114,17 @@ class Sessions:
         wait_until(lambda: relay.refused >= 1, REFUSED_WAIT_S, f"a refused handshake through the relay to {ep}")
         return s
 
+    def end(self, session: zenoh.Session, *seen_by: zenoh.Session) -> None:
+        """Close `session` and return once none of `seen_by` lists it as a peer any more: its link ended there.
+        What it sent on that link (samples, token declarations and undeclarations) came before its close, in
+        order on the one link, so by then each was delivered or dropped: a positive control for a check that
+        none of it arrived."""
+        zid = str(session.info.zid())
+        session.close()
+        self.opened.remove(session)
+        for s in seen_by:
+            wait_until(lambda s=s: zid not in {str(z) for z in s.info.peers_zid()}, 30, f"the link of {zid} ended")
+
     def close(self) -> None:
         for lk in self.links:
             lk.close()
@@ -213,7 +224,8 @@ def intrude(session: zenoh.Session, boot_id: int) -> None:
         pubs[0].put(wire.encode(MasterState(0, 9.0, 0, 0, 0, 0), boot_id=boot_id, seq=k, send_time_ns=now))
         pubs[1].put(wire.encode(SlaveState(0, 9.0, 0, 0, 0, 0), boot_id=boot_id, seq=k, send_time_ns=now))
         time.sleep(0.001)  # paces the sender
-    time.sleep(0.3)  # on purpose: the tokens stay declared a while, for a subscriber that would see them
+    # undeclared in order after the declarations, on the same link: a subscriber that would see the tokens
+    # sees their declaration first (the tokens' watch below records both)
     for p in pubs:
         p.undeclare()
     for t in tokens:
@@ -251,10 +263,11 @@ def test_access_control_delivers_nothing_from_an_intruder(certs: Path, sessions:
         master.publish(MasterState(k * 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0))
         slave.publish(SlaveState(k * 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0))
         time.sleep(0.001)  # paces the sender
-    assert wait_for(lambda: at_slave.legit > 0 and at_master.legit > 0)
-    time.sleep(0.2)  # on purpose: a late intruder sample would have time to arrive before the check of none
-    assert at_slave.other == 0 and at_master.other == 0
+    # the stations' samples arrive at each other (the same puts would have routed them to the intruder)
+    assert wait_for(lambda: at_slave.legit > 0 and at_master.legit > 0), (at_slave.legit, at_master.legit)
     assert all(c.other == 0 and c.legit == N for c in overheard)  # its own samples, nothing of the stations'
+    sessions.end(intruder, slave_s, master_s)  # all it sent is in, or never will be
+    assert at_slave.other == 0 and at_master.other == 0
     assert wire.alive_key(PREFIX, "master", master.boot_id) in tokens  # the watch works: it sees the master's
     assert not any(t.endswith("/alive/00000bad") for t in tokens), tokens
     assert slave.state_inbox.peer_restarts == 0 and slave.peer_appeared == 1 and slave.peer_lost == 0
@@ -277,6 +290,7 @@ def test_access_control_by_user_name_on_the_listener(certs: Path, sessions: Sess
         master.publish(MasterState(k * 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0))
         time.sleep(0.001)  # paces the sender
     assert wait_for(lambda: at_slave.legit > 0), (at_slave.legit, at_slave.other, slave.state_inbox.counters())
+    sessions.end(intruder, slave_s)  # all it sent is in, or never will be
     assert at_slave.other == 0 and slave.state_inbox.peer_restarts == 0
 
 
@@ -362,9 +376,11 @@ def test_example_configs_link_the_stations_and_keep_intruders_out(
         master.publish(MasterState(k * 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0))
         time.sleep(0.001)  # paces the sender
     assert wait_for(lambda: slave.state_inbox.accepted > 0)
-    assert slave.state_inbox.peer_restarts == 0 and slave.peer_appeared == 1
     if intruder is not None:
+        assert wait_for(lambda: at_slave.legit > 0), at_slave.legit
+        sessions.end(other, slave_s)  # all it sent is in, or never will be
         assert at_slave.other == 0
+    assert slave.state_inbox.peer_restarts == 0 and slave.peer_appeared == 1
 
 
 @pytest.mark.parametrize(
