@@ -52,3 +52,60 @@ def assert_png_of_a_run_figure(path: Path) -> None:
     img = matplotlib.image.imread(path)
     assert img.shape[:2] == (600, 900), (path.name, img.shape)
     assert np.unique(img.reshape(-1, img.shape[-1]), axis=0).shape[0] > 10, f"{path.name} is blank"
+
+
+def assert_png(path: Path, shape: tuple[int, int] | None = None) -> None:
+    """The file is a decodable PNG (of `shape`, rows x columns of pixels, if given), not blank."""
+    img = matplotlib.image.imread(path)
+    if shape is not None:
+        assert img.shape[:2] == shape, (path.name, img.shape)
+    assert np.unique(img.reshape(-1, img.shape[-1]), axis=0).shape[0] > 10, f"{path.name} is blank"
+
+
+def assert_same_png(made: Path, again: Path) -> None:
+    """Two PNGs decode to the same pixels: a figure made by another process is the one made again here from
+    the files it wrote (Agg renders the same figure to the same pixels)."""
+    a, b = matplotlib.image.imread(made), matplotlib.image.imread(again)
+    assert a.shape == b.shape, (made.name, a.shape, b.shape)
+    np.testing.assert_array_equal(a, b, err_msg=f"{made} is not the figure of the data it was made from")
+
+
+SWEEP_PNG_SHAPE = (500, 800)  # errors against delay: 8 x 5 in at 100 dpi
+
+
+def assert_sweep_figures(figures: dict[str, Figure], rows: list[dict], group_names: list[str]) -> None:
+    """Each errors-against-delay figure has a line per combination of the `group_names` values of the sweep's
+    result rows, in their order, through the stable cases' (delay, metric) sorted by delay, point for point;
+    every stable case is plotted in each."""
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        groups.setdefault(tuple(row.get(n) for n in group_names), []).append(row)
+    for key, _label, name in plots.SWEEP_FIGURES:
+        assert name in figures, sorted(figures)
+        (ax,) = figures[name].axes
+        lines = ax.get_lines()
+        assert len(lines) == len(groups), (name, len(lines), list(groups))
+        plotted = 0
+        for line, members in zip(lines, groups.values(), strict=True):
+            ok = sorted((r["delay_ms"], r[key]) for r in members if r.get("status") == "ok" and r.get(key) is not None)
+            np.testing.assert_array_equal(line.get_xdata(), [d for d, _ in ok], err_msg=f"{name}: delays")
+            np.testing.assert_array_equal(line.get_ydata(), [v for _, v in ok], err_msg=f"{name}: {key}")
+            plotted += len(ok)
+        assert plotted == sum(r.get("status") == "ok" for r in rows) > 0, name
+
+
+def station_run_plotted(run_dir: Path) -> dict[str, np.ndarray]:
+    """What the figures of a real-time run plot, from its stations' traces and summaries: the slave's columns
+    on its time axis, the master's interpolated there (its loop started `offset` s after the slave's)."""
+    import json
+
+    from hil.record.trace import read_trace
+
+    master, slave = read_trace(run_dir / "master_trace.arrows"), read_trace(run_dir / "slave_trace.arrows")
+    summary = {r: json.loads((run_dir / f"{r}_summary.json").read_text()) for r in ("master", "slave")}
+    offset = summary["master"]["loop_start_unix_s"] - summary["slave"]["loop_start_unix_s"]
+    plotted = {k: slave[k] for k in ("t", "x_s", "f_e", "u_s", "e_p", "e_f")}
+    for k in ("x_m", "f_h", "u_m"):
+        plotted[k] = np.interp(slave["t"], master["t"] + offset, master[k], left=np.nan, right=np.nan)
+    assert np.isfinite(plotted["x_m"]).sum() > 0.5 * master["t"].size  # the two axes overlap: a real check
+    return plotted

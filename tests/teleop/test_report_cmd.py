@@ -6,6 +6,7 @@ scenario's duration_s (no --duration); across two network namespaces in test_two
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -19,6 +20,16 @@ from teleop.cli import main
 from teleop.scenario import Scenario
 from tests.cli_run import check_one_line, run_in_process
 from tests.conftest import free_port
+from tests.teleop.figures import (
+    SWEEP_PNG_SHAPE,
+    assert_png,
+    assert_png_of_a_run_figure,
+    assert_run_figures,
+    assert_same_png,
+    assert_sweep_figures,
+    capture,
+    station_run_plotted,
+)
 from tests.teleop.test_clock_offset import shifted_copy
 
 DEMO_KEYS = ("delay_ms", "duration_s", "position_error_rms_m", "force_error_rms_n", "passivity", "measured_delay_ms",
@@ -29,10 +40,11 @@ def teleop(*args):
     return subprocess.run([sys.executable, "-m", "teleop", *args], capture_output=True, text=True, timeout=120)
 
 
-def test_report_of_a_simulate_run(tmp_path, capsys):
+def test_report_of_a_simulate_run(tmp_path, capsys, monkeypatch):
     run = tmp_path / "run"
     assert main(["simulate", "--delay-ms", "100", "--duration", "2", "--no-plots", "--out", str(run)]) == 0
     capsys.readouterr()
+    figures = capture(monkeypatch)
     assert main(["report", str(run)]) == 0
     assert str(run / "report.md") in capsys.readouterr().out
     report = (run / "report.md").read_text()
@@ -47,12 +59,13 @@ def test_report_of_a_simulate_run(tmp_path, capsys):
     negative = "true" if metrics["passivity"]["delay_aligned"]["negative"] else "false"
     assert f"| passivity.delay_aligned.negative | {negative} |" in report
     assert f"| position_error_rms_m | {metrics['position_error_rms_m']:.4g} |" in report
+    assert_run_figures(figures, read_trace(run / "trace.arrows"))  # the figures plot the run's trace
     for png in ("positions_forces.png", "errors.png", "control.png"):
-        assert (run / png).stat().st_size > 10_000
+        assert_png_of_a_run_figure(run / png)
         assert f"]({png})" in report
 
 
-def test_report_of_a_sweep(tmp_path):
+def test_report_of_a_sweep(tmp_path, monkeypatch):
     sweep = tmp_path / "sw"
     assert main(["sweep", "--delays-ms", "0,100", "--param", "rate_hz=500,1000", "--duration", "2", "--workers", "1",
                  "--no-plots", "--out", str(sweep)]) == 0  # fmt: skip
@@ -61,10 +74,20 @@ def test_report_of_a_sweep(tmp_path):
     assert r.returncode == 0, r.stderr
     report = (sweep / "report.md").read_text()
     assert "Mode: sim" in report and "swept: delay_ms, rate_hz" in report and "4 ok" in report
-    for row in json.loads((sweep / "results.json").read_text())["rows"]:
+    rows = json.loads((sweep / "results.json").read_text())["rows"]
+    for row in rows:
         assert f"| {row['case_id']} | ok | {row['delay_ms']:g} | {row['rate_hz']:g} |" in report
+    # the figures made again here (on a copy), kept open: the results' points; the console script's PNGs
+    # are these figures pixel for pixel
+    again = tmp_path / "again"
+    shutil.copytree(sweep, again)
+    figures = capture(monkeypatch)
+    assert main(["report", str(again)]) == 0
+    assert_sweep_figures(figures, rows, ["rate_hz"])
     for png in ("position_error_vs_delay.png", "force_error_vs_delay.png"):
-        assert (sweep / png).stat().st_size > 10_000 and f"]({png})" in report
+        assert f"]({png})" in report
+        assert_png(sweep / png, SWEEP_PNG_SHAPE)
+        assert_same_png(sweep / png, again / png)
 
 
 def test_bad_run_directories(tmp_path, capsys):
@@ -108,13 +131,14 @@ def two_station_dirs(tmp_path_factory):
     return tmp
 
 
-def test_report_of_two_station_directories(two_station_dirs, tmp_path, capsys):
+def test_report_of_two_station_directories(two_station_dirs, tmp_path, capsys, monkeypatch):
     tmp = two_station_dirs
     for role, d in (("master", "runA"), ("slave", "runB")):
         last_t = read_trace(tmp / d / f"{role}_trace.arrows")["t"][-1]
         assert 2.45 <= last_t < 2.5, (role, last_t)  # the config's 2.5 s
     out = tmp_path / "one"
     # the slave's directory first, the scenario found by --config
+    figures = capture(monkeypatch)
     assert main(["report", str(tmp / "runB"), str(tmp / "runA"), "--config", str(tmp / "scenario.toml"),
                  "--out", str(out)]) == 0  # fmt: skip
     printed = capsys.readouterr().out
@@ -126,8 +150,11 @@ def test_report_of_two_station_directories(two_station_dirs, tmp_path, capsys):
     # one host, one clock: the true offset is 0
     assert abs(m["clock_offset_ms"]) <= m["clock_offset_uncertainty_ms"] < 5.0, m
     assert m["clock_offset_round_trip_ms"] == pytest.approx(2 * m["clock_offset_uncertainty_ms"])
-    for name in ("positions_forces.png", "errors.png", "control.png", "recording.rrd"):
-        assert (out / name).stat().st_size > 10_000, name
+    assert (out / "recording.rrd").stat().st_size > 10_000
+    for name in ("positions_forces.png", "errors.png", "control.png"):
+        assert_png_of_a_run_figure(out / name)
+    # what they plot: the stations' traces as written to --out (on the master's clock), the slave's time axis
+    assert_run_figures(figures, station_run_plotted(out))
     report = (out / "report.md").read_text()
     assert "Two hosts (master: " in report and "| clock_offset_uncertainty_ms |" in report
     # the slave's clock 1234.5 ms ahead (a copy): recovered, and the run measures the same on the master's clock

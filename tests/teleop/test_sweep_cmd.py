@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -15,9 +16,11 @@ import rerun.chunk as rrc
 
 from hil.config import load_toml
 from hil.record.trace import read_trace
+from teleop import plots
 from teleop.cli import main
 from teleop.scenario import Scenario
 from teleop.sweep_results import flatten
+from tests.teleop.figures import SWEEP_PNG_SHAPE, assert_png, assert_same_png, assert_sweep_figures, capture
 
 EPS = "controllers.paper.slave.reaching.epsilon"  # a swept parameter of the paper's scheme
 FAST = "controllers.paper.master.reaching.fast"
@@ -51,7 +54,7 @@ def cases_done(results_files) -> int:
     return 0
 
 
-def test_grid_of_delays_and_parameters_writes_every_output(tmp_path):
+def test_grid_of_delays_and_parameters_writes_every_output(tmp_path, monkeypatch, capsys):
     out = tmp_path / "sw"
     r = sweep("--delays-ms", "0,100", "--param", f"{EPS}=0.2,0.3", "--param",
               f"{FAST}=false", "--duration", "2", "--out", str(out))  # fmt: skip
@@ -81,9 +84,18 @@ def test_grid_of_delays_and_parameters_writes_every_output(tmp_path):
     md = (out / "results.md").read_text().splitlines()
     assert md[0].startswith(f"| case | status | delay_ms | {EPS} | {FAST} |")
     assert len(md) == 6 and "| 0.3 | false |" in md[-1]
-    for png in ("position_error_vs_delay.png", "force_error_vs_delay.png"):
-        assert (out / png).stat().st_size > 10_000
     assert not list(tmp_path.glob("sw.tmp-*")), "the temporary directory is renamed, not left behind"
+    # what the figures plot: made again here from the results file (`teleop report`, in this process, on a
+    # copy), kept open: the results' points, and the sweep's PNGs are these figures pixel for pixel
+    again = tmp_path / "again"
+    shutil.copytree(out, again)
+    figures = capture(monkeypatch)
+    assert main(["report", str(again)]) == 0
+    capsys.readouterr()
+    assert_sweep_figures(figures, rows, [EPS, FAST])
+    for png in ("position_error_vs_delay.png", "force_error_vs_delay.png"):
+        assert_png(out / png, SWEEP_PNG_SHAPE)
+        assert_same_png(out / png, again / png)
 
 
 def test_keep_traces_gives_full_runs_with_a_recording_rerun_reads_back(tmp_path):
@@ -226,12 +238,27 @@ def test_bad_input_from_the_console_script(tmp_path):
     assert f"unknown parameter '{EPS}x'" in r.stderr
 
 
-def test_two_swept_parameters_give_a_stability_map(tmp_path):
+def test_two_swept_parameters_give_a_stability_map(tmp_path, monkeypatch):
     out = tmp_path / "sw"
     r = sweep("--delays-ms", "0", "--param", "rate_hz=250,1000", "--param", f"{EPS}=0.05,0.2",
               "--duration", "1.5", "--out", str(out))  # fmt: skip
     assert r.returncode == 0, r.stderr
     png = out / "stability_map.png"
-    assert png.stat().st_size > 10_000
+    assert_png(png)
     rows = json.loads((out / "results.json").read_text())["rows"]
+    # the map made again here from the results file, kept open: a cell per case at (rate_hz, epsilon) with its
+    # position error written in, one panel (one delay); the sweep's PNG is this figure pixel for pixel
+    kept: list = []  # the map's figure, kept open (it saves and closes it itself)
+    monkeypatch.setattr(plots.plt, "close", kept.append)
+    (tmp_path / "again").mkdir()
+    plots.stability_map(rows, "rate_hz", EPS, ["delay_ms"], tmp_path / "again", "sim, 1.5 s per case")
+    (ax,) = [a for a in kept[0].axes if a.patches]
+    xs, ys = sorted({r["rate_hz"] for r in rows}), sorted({r[EPS] for r in rows})
+    cell = {r["case_id"]: (xs.index(r["rate_hz"]), ys.index(r[EPS])) for r in rows}
+    assert len(rows) == 4 and {r["status"] for r in rows} <= {"ok", "unstable"}
+    ok = {cell[r["case_id"]]: f"{r['position_error_rms_m']:.2g}" for r in rows if r["status"] == "ok"}
+    assert ok and {tuple(t.get_position()): t.get_text() for t in ax.texts} == ok  # stable: its value
+    unstable = {cell[r["case_id"]] for r in rows if r["status"] == "unstable"}
+    assert {(line.get_xdata()[0], line.get_ydata()[0]) for line in ax.get_lines()} == unstable  # a red X
+    assert_same_png(png, tmp_path / "again" / "stability_map.png")
     assert all("passivity.energy_min_j" in row for row in rows)
