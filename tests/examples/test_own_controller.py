@@ -34,6 +34,8 @@ REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "examples" / "controllers" / "damped_pp"
 BIN = Path(sys.executable).parent
 NAME = "damped_pp"
+# a real-time run's rms errors against the offline engine's on the same case and window (the project's parity)
+PARITY = (0.8, 1.25)
 
 
 def _can_build_offline() -> bool:
@@ -110,6 +112,27 @@ def engine_metrics(env: dict[str, str], cases: list[dict[str, Any]]) -> list[dic
     """)
     r = subprocess.run([sys.executable, "-c", script, json.dumps(cases)], capture_output=True, text=True, env=env,
                        timeout=120, cwd=REPO)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+def engine_metrics_of_run(env: dict[str, str], run_dir: Path) -> dict[str, Any]:
+    """The offline engine's metrics for the scenario a real-time run wrote (its scenario.toml) on the run's
+    tracking window: the engine's window starts at T + warmup_s, so warmup_s = start - T, and ends at the end."""
+    m = json.loads((run_dir / "metrics.json").read_text())
+    start, end = m["tracking_window_s"]
+    script = textwrap.dedent("""
+        import dataclasses, json, sys
+        from hil.config import load_toml
+        from teleop.engine import simulate
+        from teleop.scenario import Scenario
+        path, duration_s, warmup_s = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+        sc = dataclasses.replace(load_toml(Scenario, path), duration_s=duration_s, warmup_s=warmup_s)
+        print(json.dumps(simulate(sc).metrics))
+    """)
+    warmup_s = max(0.0, start - m["delay_ms"] * 1e-3)
+    r = subprocess.run([sys.executable, "-c", script, str(run_dir / "scenario.toml"), repr(end), repr(warmup_s)],
+                       capture_output=True, text=True, env=env, timeout=120, cwd=REPO)  # fmt: skip
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout)
 
@@ -224,8 +247,11 @@ def test_demo_runs_the_scheme_on_both_stations(env, tmp_path):
     assert m["controller"] == NAME and m["stable"] is True, m.get("unstable_reason")
     assert m["counters"]["master_drive_faults"] == 0 and m["counters"]["slave_drive_faults"] == 0
     assert m["measured_delay_ms"]["p50"] >= 200.0
-    # loose bound: the engine gives 3 mm for this case, a loaded machine skips cycles, a broken loop gives centimetres
-    assert m["position_error_rms_m"] < 0.02
+    # against the offline engine on the same scenario (the run's scenario.toml: these gains) and window
+    ref = engine_metrics_of_run(env, out)
+    assert ref["controller"] == NAME
+    ratio = m["position_error_rms_m"] / ref["position_error_rms_m"]
+    assert PARITY[0] <= ratio <= PARITY[1], (m["position_error_rms_m"], ref["position_error_rms_m"])
     for role in ("master", "slave"):
         summary = json.loads((out / f"{role}_summary.json").read_text())
         assert summary["exit_code"] == 0 and summary["drive"]["faults"] == 0
@@ -267,7 +293,7 @@ def test_two_stations_started_by_hand(env, example, tmp_path):
     check_slave_law(read_trace(tmp_path / "slave" / "slave_trace.arrows"), p.slave_kp_npm, p.slave_damping_nspm)
 
 
-def test_sweep_compares_the_scheme_with_paper(env, example, tmp_path):
+def test_sweep_compares_the_scheme_with_paper(env, example, tmp_path, monkeypatch, capsys):
     out = tmp_path / "sweep"
     r = run(env, "sweep", "--controller", f"paper,{NAME}", "--delays-ms", "0,200", "--duration", "3",
             "--out", str(out))  # fmt: skip
@@ -285,8 +311,21 @@ def test_sweep_compares_the_scheme_with_paper(env, example, tmp_path):
             e_p, e_f = reference_loop(example.DampedPPParams(), row["delay_ms"], 3.0)
             assert row["position_error_rms_m"] == pytest.approx(e_p, rel=REFERENCE_RTOL)
             assert row["force_error_rms_n"] == pytest.approx(e_f, rel=REFERENCE_RTOL)
+    # the figures made again here from results.json (`teleop report` on a copy: it needs no plugin), kept open:
+    # the results' points; the sweep's PNGs are these figures pixel for pixel
+    from teleop.cli import main
+    from tests.teleop.figures import SWEEP_PNG_SHAPE, assert_png, assert_same_png, assert_sweep_figures, capture
+
+    again = tmp_path / "again"
+    shutil.copytree(out, again, ignore=shutil.ignore_patterns("cases"))
+    figures = capture(monkeypatch)
+    assert main(["report", str(again)]) == 0
+    capsys.readouterr()
+    names = json.loads((out / "results.json").read_text())["parameters"]
+    assert_sweep_figures(figures, rows, names[1:])
     for png in ("position_error_vs_delay.png", "force_error_vs_delay.png"):
-        assert (out / png).stat().st_size > 1000
+        assert_png(out / png, SWEEP_PNG_SHAPE)
+        assert_same_png(out / png, again / png)
     assert f"| {NAME} |" in (out / "results.md").read_text()
 
 

@@ -24,6 +24,7 @@ from teleop.child import TIED
 from teleop.cli import main
 from teleop.rundir import writing
 from tests.cli_run import check_one_line
+from tests.teleop.figures import assert_png_of_a_run_figure, assert_run_figures, capture, station_run_plotted
 
 pytestmark = pytest.mark.skipif(not TIED, reason="children die with their launcher only where prctl is (Linux)")
 
@@ -122,7 +123,7 @@ def check_stations_shut_down(run_dir: Path, duration_s: float) -> None:
         assert closed and 0 < trace["t"][-1] < duration_s - 1.0, f"{role}: {trace['t'][-1]:.2f} s recorded"
 
 
-def test_killed_demo_takes_its_processes_and_leaves_a_run_report_reads(tmp_path, capsys):
+def test_killed_demo_takes_its_processes_and_leaves_a_run_report_reads(tmp_path, capsys, monkeypatch):
     run = tmp_path / "run"
     proc = start("demo", "--duration", "20", "--delay-ms", "50", "--no-plots", "--out", str(run))
     try:
@@ -140,6 +141,7 @@ def test_killed_demo_takes_its_processes_and_leaves_a_run_report_reads(tmp_path,
     assert json.loads((run / "netem_stats.json").read_text())["directions"]["up"]["bytes"] > 0  # netem stopped cleanly
     assert not (run / "metrics.json").exists()
 
+    figures = capture(monkeypatch)  # the report's figures, kept open
     assert main(["report", str(run)]) == 0
     out = capsys.readouterr().out
     assert "teleop report: incomplete run: its launcher ended before writing metrics.json (killed)" in out, out
@@ -149,7 +151,10 @@ def test_killed_demo_takes_its_processes_and_leaves_a_run_report_reads(tmp_path,
     assert 0 < m["recorded_s"]["master"] < 19.0 and f"{m['recorded_s']['master']:.2f} s of 20 s recorded" in out
     assert set(m["loop"]) == {"master", "slave"} and "position_error_rms_m" in m  # measured on what was recorded
     assert "Incomplete: its launcher ended" in (run / "report.md").read_text()
-    assert (run / "positions_forces.png").stat().st_size > 10_000
+    # the figures plot what the stations recorded before the kill
+    assert_run_figures(figures, station_run_plotted(run))
+    for png in ("positions_forces.png", "errors.png", "control.png"):
+        assert_png_of_a_run_figure(run / png)
 
 
 def results_rows(pattern: str, where: Path) -> list[dict[str, Any]]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from collections import Counter
@@ -11,15 +12,26 @@ import numpy as np
 import rerun.chunk as rrc
 
 from hil.record.trace import read_trace
+from teleop.cli import main
 from teleop.engine import simulate
 from teleop.scenario import Scenario
+from tests.teleop.figures import (
+    SWEEP_PNG_SHAPE,
+    assert_png,
+    assert_png_of_a_run_figure,
+    assert_run_figures,
+    assert_same_png,
+    assert_sweep_figures,
+    capture,
+    station_run_plotted,
+)
 
 
 def teleop(*args, timeout=240):
     return subprocess.run([sys.executable, "-m", "teleop", *args], capture_output=True, text=True, timeout=timeout)
 
 
-def test_hil_sweep_reports_measured_delays_per_case(tmp_path):
+def test_hil_sweep_reports_measured_delays_per_case(tmp_path, monkeypatch, capsys):
     out = tmp_path / "sw"
     r = teleop("sweep", "--mode", "hil", "--delays-ms", "0,200", "--duration", "3", "--settle", "0.5",
                "--out", str(out))  # fmt: skip
@@ -48,8 +60,16 @@ def test_hil_sweep_reports_measured_delays_per_case(tmp_path):
     assert 200.0 <= two_hundred["measured_delay_ms.p50"] < 205.0
     assert 200.0 <= two_hundred["measured_delay_slave_to_master_ms.p50"] < 205.0
     assert "measured delay p50 (ms)" in (out / "results.md").read_text()
+    # the errors-against-delay figures made again here from results.json (`teleop report` on a copy), kept
+    # open: the results' points; the sweep's PNGs are these figures pixel for pixel
+    again = tmp_path / "again"
+    shutil.copytree(out, again, ignore=shutil.ignore_patterns("cases"))
+    figures = capture(monkeypatch)
+    assert main(["report", str(again)]) == 0
+    assert_sweep_figures(figures, results["rows"], [])
     for png in ("position_error_vs_delay.png", "force_error_vs_delay.png"):
-        assert (out / png).stat().st_size > 10_000
+        assert_png(out / png, SWEEP_PNG_SHAPE)
+        assert_same_png(out / png, again / png)
 
     # each case is a run directory of the stations, with both stations in one recording
     case = out / "cases" / two_hundred["case_id"]
@@ -68,8 +88,17 @@ def test_hil_sweep_reports_measured_delays_per_case(tmp_path):
     assert r.returncode == 0, r.stderr
     report = (case / "report.md").read_text()
     assert "real-time stations" in report and "measured_delay_ms.p50" in report
+    # what the case's figures plot: made again here (`teleop report` on a copy), kept open, against the
+    # stations' traces; the console script's PNGs are these figures pixel for pixel
+    case_again = tmp_path / "case_again"
+    shutil.copytree(case, case_again)
+    figures = capture(monkeypatch)
+    assert main(["report", str(case_again)]) == 0
+    capsys.readouterr()
+    assert_run_figures(figures, station_run_plotted(case_again))
     for png in ("positions_forces.png", "errors.png", "control.png"):
-        assert (case / png).stat().st_size > 10_000
+        assert_png_of_a_run_figure(case / png)
+        assert_same_png(case / png, case_again / png)
     r = teleop("report", str(out))
     assert r.returncode == 0, r.stderr
     assert two_hundred["case_id"] in (out / "report.md").read_text()

@@ -21,6 +21,7 @@ import pytest
 from hil.config import to_toml
 from teleop.cli import main
 from teleop.scenario import Scenario
+from tests.teleop.figures import assert_png_of_a_run_figure, assert_run_figures, capture, station_run_plotted
 from tests.teleop.test_clock_offset import shifted_copy
 
 PY = sys.executable
@@ -84,7 +85,7 @@ def in_ns(ns: str, *argv: str) -> list[str]:
     return ["ip", "netns", "exec", ns, *argv]
 
 
-def test_the_readme_secured_recipe_on_two_hosts_through_netem(two_hosts, tmp_path):
+def test_the_readme_secured_recipe_on_two_hosts_through_netem(two_hosts, tmp_path, monkeypatch):
     """README, "The stations on their own, and on two hosts": teleop certs, the directory on both hosts (here one
     directory both namespaces see), the slave listening on tls/0.0.0.0 with --tls-dir, netem on host A's loopback,
     the master through it with --tls-dir; T = 200 ms. Each station writes its own directory (runA/ on host A,
@@ -122,6 +123,7 @@ def test_the_readme_secured_recipe_on_two_hosts_through_netem(two_hosts, tmp_pat
     log = {name: (tmp_path / f"{name}.log").read_text() for name in logs}
     assert codes == {"master": 0, "slave": 0}, log
     one = tmp_path / "one"
+    figures = capture(monkeypatch)  # the report's figures, kept open
     assert main(["report", str(run_a), str(run_b), "--config", str(tmp_path / "scenario.toml"), "--out", str(one)]) == 0
     m = json.loads((one / "metrics.json").read_text())
     assert m["stable"], m.get("unstable_reason")
@@ -129,7 +131,11 @@ def test_the_readme_secured_recipe_on_two_hosts_through_netem(two_hosts, tmp_pat
     assert abs(m["clock_offset_ms"]) <= m["clock_offset_uncertainty_ms"], m
     assert 200.0 <= m["clock_offset_uncertainty_ms"] < 210.0
     assert abs(m["clock_offset_ms"]) < 5.0  # netem's delays are symmetric: the estimate is far inside its bound
-    assert m["netem"] and (one / "recording.rrd").stat().st_size > 10_000 and (one / "errors.png").exists()
+    assert m["netem"] and (one / "recording.rrd").stat().st_size > 10_000
+    # the figures plot the stations' traces as the report wrote them, on the master's clock
+    assert_run_figures(figures, station_run_plotted(one))
+    for png in ("positions_forces.png", "errors.png", "control.png"):
+        assert_png_of_a_run_figure(one / png)
     # the slave's clock 2.5 s ahead (a copy of the run): recovered within rounding, the same run measured
     a, b = shifted_copy(run_a, run_b, tmp_path, 2500.0)
     assert main(["report", str(b), str(a), "--config", str(tmp_path / "scenario.toml"), "--out", str(tmp_path / "sh"),
