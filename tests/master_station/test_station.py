@@ -2,19 +2,23 @@
 
 from __future__ import annotations
 
+import inspect
 import json
-import time
 
+import numpy as np
 import rerun.chunk as rrc
 
+from hil.can402.client import DriveClient
 from hil.record.trace import read_trace
+from tests.waiting import wait_for
 
-
-def wait_for(path, timeout_s=20.0):
-    deadline = time.monotonic() + timeout_s
-    while not path.exists() or path.stat().st_size == 0:
-        assert time.monotonic() < deadline, f"{path} did not appear"
-        time.sleep(0.05)
+_DEFAULTS = inspect.signature(DriveClient).parameters
+RPDO_DEADLINE_MS = _DEFAULTS["rpdo_deadline_s"].default * 1e3
+HEARTBEAT_TIMEOUT_MS = _DEFAULTS["heartbeat_timeout_s"].default * 1e3  # the drive's consumer of our heartbeat
+# a row is stamped at the end of its cycle and the RPDO goes out at the start: two rows a few ms less than
+# the deadline apart can frame RPDOs the deadline apart (bench/fault_run.py's STALL_MARGIN_MS)
+STALL_MARGIN_MS = 10.0
+RPDO_TIMEOUT, HEARTBEAT_LOSS = "0x8250", "0x8130"  # the EMCYs of a stalled station
 
 
 def test_master_reports_the_loss_of_the_slave_and_logs_to_rerun(launcher, tmp_path):
@@ -27,16 +31,25 @@ def test_master_reports_the_loss_of_the_slave_and_logs_to_rerun(launcher, tmp_pa
         "master", "master_station", "--connect", f"tcp/127.0.0.1:{port}", "--duration", "4",
         "--out", str(tmp_path / "m"), *common,
     )  # fmt: skip
-    wait_for(tmp_path / "s" / "slave_trace.arrows")
-    time.sleep(2.0)
+    # the master has fresh slave data (its loop runs and the slave's states arrive): now the slave can be lost
+    wait_for(lambda: "slave data at t =" in launcher.log("master"), 60, "the master receiving the slave's states")
     slave.kill()
-    assert master.wait(30) == 0, launcher.log("master")
+    assert master.wait(60) == 0, launcher.log("master")
     summary = json.loads((tmp_path / "m" / "master_summary.json").read_text())
     assert summary["slave_lost_events"] >= 1
     assert "slave lost" in launcher.log("master")
-    assert summary["drive"]["faults"] == 0
-    # the master's Rerun file: one recording, the blueprint's columns, as many samples as the trace
     trace = read_trace(tmp_path / "m" / "master_trace.arrows")
+    # no drive fault, unless the master's own loop stalled to its drive's RPDO deadline (100 ms without a
+    # target torque: the drive faults, as a real one would; a loaded machine can stall a process that long).
+    # Losing the slave is a link fault: it must not fault the drive (docs/faults.md)
+    drive = summary["drive"]
+    gap_ms = float(np.diff(trace["wall_time_s"]).max() * 1e3)
+    if gap_ms < RPDO_DEADLINE_MS - STALL_MARGIN_MS:
+        assert drive["faults"] == 0, (drive, gap_ms)
+    else:  # the stall's fault, and only that one (the drive stays in fault); heartbeat loss if it was longer
+        stall = {RPDO_TIMEOUT} | ({HEARTBEAT_LOSS} if gap_ms >= HEARTBEAT_TIMEOUT_MS - STALL_MARGIN_MS else set())
+        assert set(drive["emcy"]) <= stall and drive["faults"] <= 1, (drive, gap_ms)
+    # the master's Rerun file: one recording, the blueprint's columns, as many samples as the trace
     reader = rrc.RrdReader(str(tmp_path / "m" / "master.rrd"))
     assert [r.recording_id for r in reader.recordings()] == [f"test/{port}"]
     rows: dict[str, int] = {}

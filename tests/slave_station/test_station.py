@@ -24,6 +24,14 @@ def wait_for(path, timeout_s=20.0):
         time.sleep(0.05)
 
 
+def rows(path) -> dict[str, np.ndarray]:
+    """The complete batches of a trace being written (none yet: empty columns)."""
+    try:
+        return read_trace(path)
+    except (ValueError, OSError):  # not there yet, or its schema not yet on disk
+        return {"t": np.empty(0), "rx_age_ms": np.empty(0)}
+
+
 def test_watchdog_holds_then_resumes_after_master_restart(launcher, tmp_path):
     """Kill -9 the master mid-run: the slave goes to safe hold within the watchdog timeout, keeps its drive
     enabled, and resumes when a restarted master sends again. The killed master's trace is readable."""
@@ -36,11 +44,19 @@ def test_watchdog_holds_then_resumes_after_master_restart(launcher, tmp_path):
     m1 = launcher.start(
         "m1", "master_station", "--connect", f"tcp/127.0.0.1:{port}", "--out", str(tmp_path / "m1"), *common
     )
-    wait_for(tmp_path / "m1" / "master_trace.arrows", timeout_s=60.0)
-    time.sleep(3.0)  # on purpose: the first master runs a while before it is killed
+    # the first master runs a while before it is killed: the slave tracks it (a fresh master state on disk)
+    # and the master's own trace has a second on disk (flushed every 0.5 s), for its readability below
+    wait_until(lambda: np.any(rows(tmp_path / "s" / "slave_trace.arrows")["rx_age_ms"] < 10.0), 60,
+               "the slave tracking the first master")  # fmt: skip
+    wait_until(lambda: rows(tmp_path / "m1" / "master_trace.arrows")["t"].size >= 1000, 60,
+               "a second of the first master's trace on disk")  # fmt: skip
     m1.kill()
     m1.wait()
-    time.sleep(1.5)  # on purpose: the slave spends longer than its watchdog timeout without a master
+    # the slave spends longer than its watchdog timeout without a master: it says it holds, and its trace
+    # shows the newest master state older than 500 ms (the gap the checks below look for)
+    wait_until(lambda: "safe hold (master data missing)" in launcher.log("slave"), 60, "the slave's safe hold")
+    wait_until(lambda: np.nanmax(rows(tmp_path / "s" / "slave_trace.arrows")["rx_age_ms"], initial=0.0) > 500.0,
+               60, "the slave's trace showing a master state 500 ms old")  # fmt: skip
     m2 = launcher.start(
         "m2", "master_station", "--connect", f"tcp/127.0.0.1:{port}", "--duration", "3",
         "--out", str(tmp_path / "m2"), *common,
@@ -168,13 +184,22 @@ def test_a_one_second_outage_is_held_and_left_without_a_torque_step(launcher, tm
     master = launcher.start(
         "master", "master_station", "--connect", f"tcp/127.0.0.1:{proxy_port}", "--out", str(tmp_path / "m"), *common
     )
-    deadline = time.monotonic() + 60.0
-    while "slave data at" not in launcher.log("master"):
-        assert time.monotonic() < deadline and master.poll() is None, launcher.log("master")
-        time.sleep(0.1)
-    time.sleep(1.0)
+    wait_until(lambda: "slave data at" in launcher.log("master") or master.poll() is not None, 60,
+               "the master receiving the slave's states")  # fmt: skip
+    assert master.poll() is None, launcher.log("master")
+    # the slave tracks (fresh master states, full weight) before the outage
+    s_trace = tmp_path / "s" / "slave_trace.arrows"
+    wait_until(lambda: np.any(rows(s_trace)["rx_age_ms"] < 10.0), 60, "the slave tracking before the outage")
     t_outage = request(f"tcp/127.0.0.1:{control_port}", "proxy", "set", {"outage_s": 1.0}, 20.0)["time_ns"] * 1e-9
-    time.sleep(3.0)
+
+    def resumed() -> bool:  # on disk: a cycle at full weight with a fresh master state, a second after the outage
+        tr = rows(s_trace)
+        if "hold_weight" not in tr:
+            return False
+        late = tr["wall_time_s"] > t_outage + 1.0
+        return bool(np.any(late & (tr["hold_weight"] == 1.0) & (tr["rx_age_ms"] < 10.0)))
+
+    wait_until(resumed, 60, "the slave tracking again after the outage")
     t_stop = time.time()
     for p in (master, slave):
         p.send_signal(signal.SIGTERM)

@@ -7,7 +7,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import psutil
@@ -19,6 +18,7 @@ from teleop.engine import simulate
 from teleop.hil_metrics import hil_figures
 from teleop.scenario import Scenario
 from tests.teleop.figures import assert_png_of_a_run_figure, assert_run_figures, capture
+from tests.waiting import wait_for
 
 LOOP_KEYS = {"rate_hz", "period_error_p50_us", "period_error_p99_us", "overruns", "cpu_percent"}
 
@@ -78,6 +78,14 @@ def test_demo_writes_a_complete_run_directory(tmp_path, monkeypatch):
     assert np.isfinite(plotted["x_m"]).sum() > 0.5 * master["t"].size  # the two axes overlap: a real check
 
 
+def rows_on_disk(path) -> int:
+    """Rows of a trace being written, in its complete batches (0 while it is not there yet)."""
+    try:
+        return read_trace(path)["t"].size
+    except (ValueError, OSError):
+        return 0
+
+
 def test_ctrl_c_stops_everything_and_keeps_the_record(tmp_path):
     out = tmp_path / "run"
     p = subprocess.Popen(
@@ -85,10 +93,14 @@ def test_ctrl_c_stops_everything_and_keeps_the_record(tmp_path):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
-        deadline = time.monotonic() + 60
-        while not (out / "slave_trace.arrows").exists() and time.monotonic() < deadline:
-            time.sleep(0.1)
-        time.sleep(3.0)
+        # cycles have run: more than a second of the slave's trace on disk (flushed every 0.5 s), both
+        # stations' loops running (the master's trace too)
+        def cycles_run() -> bool:
+            both = rows_on_disk(out / "slave_trace.arrows") > 1000 and rows_on_disk(out / "master_trace.arrows") > 0
+            return both or p.poll() is not None
+
+        wait_for(cycles_run, 120, "cycles of both stations on disk")
+        assert p.poll() is None, p.communicate()
         children = psutil.Process(p.pid).children(recursive=True)
         assert len(children) >= 3
         p.send_signal(signal.SIGINT)

@@ -18,6 +18,7 @@ from hil.net.link_security import LinkSecurity
 from hil.net.wire import MasterState
 from hil.net.zenoh_session import open_session
 from hil.runtime.station import PeerMismatch, check_peer_controller, parse_options
+from tests.waiting import wait_for
 
 PREFIX_ROOT = "test/secure-station"
 
@@ -57,6 +58,7 @@ def test_station_pair_over_mtls_and_access_control_ignores_an_intruder(launcher,
     assert intruder_links == 1, "the intruder's certificate is valid: it has a link, but the link carries nothing"
     assert no_cert_links == 0, "a session without a certificate gets no link"
     stop = threading.Event()
+    sent = [0]
 
     def intrude() -> None:
         pub = intruder.declare_publisher(wire.state_key(prefix, "master"))
@@ -64,6 +66,7 @@ def test_station_pair_over_mtls_and_access_control_ignores_an_intruder(launcher,
         k = 0
         while not stop.wait(0.001):
             k += 1
+            sent[0] = k
             pub.put(wire.encode(MasterState(0, 0.05, 0, 0, 0, 0), boot_id=0xBAD, seq=k, send_time_ns=time.time_ns()))
         token.undeclare()
         pub.undeclare()
@@ -71,7 +74,11 @@ def test_station_pair_over_mtls_and_access_control_ignores_an_intruder(launcher,
     thread = threading.Thread(target=intrude)
     thread.start()
     try:
-        time.sleep(1.0)  # the intruder's master token and states would make the slave see a master now
+        # the intruder's token is declared and a thousand of its states have gone out on its link: had the
+        # slave accepted them it would have seen a master. (No positive control on this path: the slave
+        # publishes nothing before it sees a master. The check that holds is the summary's below: the intruder
+        # publishes for the whole run, and the slave saw one peer appear, the master, and dropped nothing.)
+        wait_for(lambda: sent[0] >= 1000, 60, "a thousand of the intruder's states sent")
         assert "master seen" not in launcher.log("slave")
         master = launcher.start(
             "master", "master_station", "--connect", ep, *tls_args(certs, "master", "slave"), "--duration", "3",
