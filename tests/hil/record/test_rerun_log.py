@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import shutil
 import signal
 import socket
@@ -10,9 +9,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
 import pytest
 import rerun.chunk as rrc
 
+from hil.record.rerun_log import TIMELINE
 from hil.record.trace import read_trace
 from tests.waiting import wait_for
 
@@ -33,6 +36,19 @@ def rows_of(path: Path) -> dict[str, int]:
     for chunk in rrc.RrdReader(str(path)).stream():
         rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
     return rows
+
+
+def logged(path: Path, entity: str) -> tuple[np.ndarray, np.ndarray]:
+    """An entity's (timestamps in ns, values) in a recording, by time."""
+    times, values = [], []
+    for chunk in rrc.RrdReader(str(path)).stream():
+        if str(chunk.entity_path) == entity:
+            batch = chunk.to_record_batch()
+            times.append(batch.column(TIMELINE).cast(pa.int64()).to_numpy())
+            values.append(pc.list_flatten(batch.column("Scalars:scalars")).to_numpy())
+    t, v = np.concatenate(times), np.concatenate(values)
+    order = np.argsort(t, kind="stable")
+    return t[order], v[order]
 
 
 def saved(path: Path, min_rows: float) -> bool:
@@ -81,4 +97,20 @@ def test_both_stations_stream_one_decimated_recording_to_a_viewer(launcher, tmp_
         assert entity in rows, sorted(rows)
     # decimated to 100 Hz for the live view: about a tenth of the 1 kHz trace
     assert 0.05 * n < rows["/master/x_m"] < 0.2 * n
-    assert json.loads((out / "metrics.json").read_text())["stable"]
+    # what the viewer got is the stations' traces: every tenth row (the stations' 1 kHz decimated to the live
+    # 100 Hz, from each one's first row), at its wall time, the value the trace holds, none other
+    traces = {role: read_trace(out / f"{role}_trace.arrows") for role in ("master", "slave")}
+    for entity in ENTITIES:
+        role = "slave" if entity.startswith("/errors/") else entity.split("/")[1]
+        trace = traces[role]
+        column = trace[entity.rsplit("/", 1)[1]][::10]
+        keep = np.isfinite(column)
+        want_t, want_v = trace["wall_time_s"][::10][keep], column[keep]
+        got_t, got_v = logged(live, entity)
+        assert got_t.size > 0.5 * want_t.size, (entity, got_t.size, want_t.size)  # most of it, the bound above
+        i = np.searchsorted(want_t * 1e9, got_t)  # each logged sample is one of the trace's rows, 1 us apart
+        i = np.clip(i, 1, want_t.size - 1)
+        i -= np.abs(want_t[i - 1] * 1e9 - got_t) < np.abs(want_t[i] * 1e9 - got_t)
+        assert np.all(np.abs(want_t[i] * 1e9 - got_t) < 1e3), entity
+        np.testing.assert_array_equal(got_v, want_v[i], err_msg=entity)
+        assert np.unique(i).size == i.size, entity  # each row once
