@@ -241,7 +241,9 @@ def test_the_tether_sends_one_sigterm_to_each_child_still_running():
         "signal.signal(signal.SIGTERM, lambda *_: n.append(1))\n"
         "print('ready', flush=True)\n"
         "while not n: time.sleep(0.01)\n"
-        "time.sleep(0.5)\n"  # time for a second signal, if one came
+        # the test writes a line once the launcher is gone (every SIGTERM its threads' ends caused was sent
+        # by then): the signals sent before the line are handled before the read returns
+        "sys.stdin.readline()\n"
         "print(len(n), flush=True)\n"
     )
     launcher = (
@@ -252,11 +254,13 @@ def test_the_tether_sends_one_sigterm_to_each_child_still_running():
         f"c = subprocess.Popen([sys.executable, '-c', {counter!r}], stdout=sys.stdout, **popen_options())\n"
         "time.sleep(60)\n"
     )
-    proc = subprocess.Popen([sys.executable, "-c", launcher], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-c", launcher], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
-        assert proc.stdout is not None and proc.stdout.readline() == "ready\n"
+        assert proc.stdin is not None and proc.stdout is not None and proc.stdout.readline() == "ready\n"
         os.kill(proc.pid, signal.SIGKILL)
-        proc.wait()
+        proc.wait()  # reaped: all its threads have ended, and sent what they send as they end
+        proc.stdin.write("done\n")
+        proc.stdin.flush()
         assert proc.stdout.readline() == "1\n"  # the counter's: it got exactly one SIGTERM
     finally:
         if proc.poll() is None:
