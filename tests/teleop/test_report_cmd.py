@@ -12,6 +12,7 @@ import sys
 
 import pytest
 
+from hil.analysis.passivity import aligned_ports, passivity_metrics
 from hil.config import to_toml
 from hil.record.trace import read_trace
 from master_station import station as master_station
@@ -167,8 +168,22 @@ def test_report_of_two_station_directories(two_station_dirs, tmp_path, capsys, m
     assert shifted["duration_s"] == 3.0 and not (tmp_path / "sh" / "errors.png").exists()
     for key in ("position_error_rms_m", "force_error_rms_n"):
         assert shifted[key] == pytest.approx(m[key], rel=1e-9)
+    # the energy: the same but for the rounding of the shifted unix seconds (0.24 us at 1.7e9 s, a few ulps
+    # after two shifts). The slave's samples are interpolated at the master's, and the final energy is a small
+    # difference of the energies in and out: a shift that small moves it measurably (once 1.4 %, 2.4e-6 J for
+    # 0.24 us; those traces gave 9.5e-6 J for 1 us). The bound: the same traces with the slave's clock moved
+    # by 1 us either way
+    mt, st = read_trace(out / "master_trace.arrows"), read_trace(out / "slave_trace.arrows")
+
+    def energy(shift_s: float) -> dict:
+        ports = aligned_ports((mt["wall_time_s"], mt["f_h"], mt["dx_m"]),
+                              (st["wall_time_s"] + shift_s, st["f_e"], st["dx_s"]))  # fmt: skip
+        return passivity_metrics(*ports)
+
+    assert energy(0.0)["energy_final_j"] == pytest.approx(m["passivity"]["energy_final_j"], rel=1e-9)
     for key in ("energy_min_j", "energy_final_j"):
-        assert shifted["passivity"][key] == pytest.approx(m["passivity"][key], rel=1e-3), key  # 0.2 us: unix s rounding
+        bound = max(abs(energy(d)[key] - m["passivity"][key]) for d in (-1e-6, 1e-6))
+        assert abs(shifted["passivity"][key] - m["passivity"][key]) <= bound + 1e-12, (key, bound)
     for key in ("measured_delay_ms", "measured_delay_slave_to_master_ms"):
         assert shifted[key]["p50"] == pytest.approx(m[key]["p50"], abs=1e-6)
 
