@@ -24,6 +24,7 @@ from teleop.child import TIED
 from teleop.cli import main
 from teleop.rundir import writing
 from tests.cli_run import check_one_line
+from tests.teleop.figures import assert_png_of_a_run_figure, assert_run_figures, capture, station_run_plotted
 
 pytestmark = pytest.mark.skipif(not TIED, reason="children die with their launcher only where prctl is (Linux)")
 
@@ -122,7 +123,7 @@ def check_stations_shut_down(run_dir: Path, duration_s: float) -> None:
         assert closed and 0 < trace["t"][-1] < duration_s - 1.0, f"{role}: {trace['t'][-1]:.2f} s recorded"
 
 
-def test_killed_demo_takes_its_processes_and_leaves_a_run_report_reads(tmp_path, capsys):
+def test_killed_demo_takes_its_processes_and_leaves_a_run_report_reads(tmp_path, capsys, monkeypatch):
     run = tmp_path / "run"
     proc = start("demo", "--duration", "20", "--delay-ms", "50", "--no-plots", "--out", str(run))
     try:
@@ -140,6 +141,7 @@ def test_killed_demo_takes_its_processes_and_leaves_a_run_report_reads(tmp_path,
     assert json.loads((run / "netem_stats.json").read_text())["directions"]["up"]["bytes"] > 0  # netem stopped cleanly
     assert not (run / "metrics.json").exists()
 
+    figures = capture(monkeypatch)  # the report's figures, kept open
     assert main(["report", str(run)]) == 0
     out = capsys.readouterr().out
     assert "teleop report: incomplete run: its launcher ended before writing metrics.json (killed)" in out, out
@@ -149,7 +151,10 @@ def test_killed_demo_takes_its_processes_and_leaves_a_run_report_reads(tmp_path,
     assert 0 < m["recorded_s"]["master"] < 19.0 and f"{m['recorded_s']['master']:.2f} s of 20 s recorded" in out
     assert set(m["loop"]) == {"master", "slave"} and "position_error_rms_m" in m  # measured on what was recorded
     assert "Incomplete: its launcher ended" in (run / "report.md").read_text()
-    assert (run / "positions_forces.png").stat().st_size > 10_000
+    # the figures plot what the stations recorded before the kill
+    assert_run_figures(figures, station_run_plotted(run))
+    for png in ("positions_forces.png", "errors.png", "control.png"):
+        assert_png_of_a_run_figure(run / png)
 
 
 def results_rows(pattern: str, where: Path) -> list[dict[str, Any]]:
@@ -236,7 +241,9 @@ def test_the_tether_sends_one_sigterm_to_each_child_still_running():
         "signal.signal(signal.SIGTERM, lambda *_: n.append(1))\n"
         "print('ready', flush=True)\n"
         "while not n: time.sleep(0.01)\n"
-        "time.sleep(0.5)\n"  # time for a second signal, if one came
+        # the test writes a line once the launcher is gone (every SIGTERM its threads' ends caused was sent
+        # by then): the signals sent before the line are handled before the read returns
+        "sys.stdin.readline()\n"
         "print(len(n), flush=True)\n"
     )
     launcher = (
@@ -247,11 +254,13 @@ def test_the_tether_sends_one_sigterm_to_each_child_still_running():
         f"c = subprocess.Popen([sys.executable, '-c', {counter!r}], stdout=sys.stdout, **popen_options())\n"
         "time.sleep(60)\n"
     )
-    proc = subprocess.Popen([sys.executable, "-c", launcher], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-c", launcher], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
-        assert proc.stdout is not None and proc.stdout.readline() == "ready\n"
+        assert proc.stdin is not None and proc.stdout is not None and proc.stdout.readline() == "ready\n"
         os.kill(proc.pid, signal.SIGKILL)
-        proc.wait()
+        proc.wait()  # reaped: all its threads have ended, and sent what they send as they end
+        proc.stdin.write("done\n")
+        proc.stdin.flush()
         assert proc.stdout.readline() == "1\n"  # the counter's: it got exactly one SIGTERM
     finally:
         if proc.poll() is None:
