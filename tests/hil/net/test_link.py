@@ -88,6 +88,9 @@ def test_delivery_both_ways_and_mailbox(pair: Pair) -> None:
     before_ns = time.time_ns()
     for k in range(1, 51):
         assert master.publish(master_state(k)) == k
+        # paced by the sender's puts: a loaded machine that held the sender thread back would let it put a burst,
+        # and Zenoh drops express messages beyond its queue (congestion control DROP), which this test does not test
+        assert wait_for(lambda k=k: master.counters()["sent"] == k)
         time.sleep(0.001)
     assert wait_for(lambda: slave.state_inbox.accepted == 50)
     got = slave.take()
