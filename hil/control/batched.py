@@ -1,0 +1,313 @@
+"""Batched laws: the built-in schemes' master and slave laws stepped on many cases at once (numpy arrays).
+
+The offline engine's lockstep runner (`teleop.batch_engine`) steps N cases of one scheme together; each
+law here takes one array of N values per input and returns one per output. Each reproduces its scalar
+law (`hil.control.paper_master`, `paper_slave`, `position_position`, `force_reflection`, `pd_tracking`,
+`wave_master`, `wave_slave`) operation for operation: the same float operations in the same order (numpy
+evaluates `a * b + c` as Python does, without fused multiply-adds), constants that the scalar law computes
+from its parameters alone computed once per case by the same expressions, and `np.power` with an array
+exponent (its scalar-exponent fast paths, e.g. 0.5 -> sqrt, round differently from Python's `**`). So a
+case's batched trace is the scalar engine's, bit for bit on this machine.
+
+Only the laws' constant-period form is batched: every step takes the control period (no overruns, as in
+the engine), and neither the paper's target adaptation nor a master target sent to the slave (`supports`
+is False with adaptation on). A law that raises on a non-finite command (the paper's) returns it instead;
+`BatchedScheme.raises_on_nonfinite` tells the runner, which runs such a case in the scalar engine.
+
+Schemes register a `BatchedScheme` under their name in `BATCHED` (`register`); `get(name)` is None for a
+scheme without one (the runner then uses the scalar engine).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, NamedTuple, Protocol
+
+import numpy as np
+
+from hil.control.sliding import ReachingLaw
+
+Array = np.ndarray
+
+
+class MasterArrays(NamedTuple):
+    """The newest master samples as the slaves receive them: x_m (m), dx_m (m/s), f_h (N), wave (sqrt(W))."""
+
+    x_m: Array
+    dx_m: Array
+    f_h: Array
+    wave: Array
+
+
+class SlaveArrays(NamedTuple):
+    """The newest slave samples as the masters receive them: x_s (m), dx_s (m/s), f_e (N), wave (sqrt(W))."""
+
+    x_s: Array
+    dx_s: Array
+    f_e: Array
+    wave: Array
+
+
+class BatchCommand(NamedTuple):
+    """The laws' commands: u_n (N, before the clamp), s (the law's error variable), wave (sqrt(W))."""
+
+    u_n: Array
+    s: Array
+    wave: Array
+
+
+class BatchMasterLaw(Protocol):
+    def step(self, x_m: Array, dx_m: Array, f_h: Array, slave: SlaveArrays) -> BatchCommand:
+        """One control period of every case's master."""
+
+
+class BatchSlaveLaw(Protocol):
+    def step(self, x_s: Array, dx_s: Array, f_e: Array, master: MasterArrays) -> BatchCommand:
+        """One control period of every case's slave."""
+
+
+def _true(_params: Any) -> bool:
+    return True
+
+
+@dataclass(frozen=True)
+class BatchedScheme:
+    """The batched laws of scheme `name`: make_master / make_slave(params of each case, period_s) -> a law
+    stepped every period_s (s); supports(params): whether one case's parameters are batched (else the scalar
+    engine runs it); raises_on_nonfinite: the scalar laws raise on a non-finite command."""
+
+    name: str
+    make_master: Callable[[Sequence[Any], float], BatchMasterLaw]
+    make_slave: Callable[[Sequence[Any], float], BatchSlaveLaw]
+    supports: Callable[[Any], bool] = _true
+    raises_on_nonfinite: bool = False
+
+
+BATCHED: dict[str, BatchedScheme] = {}
+
+
+def register(batched: BatchedScheme) -> None:
+    """Make `batched` the batched laws of its scheme."""
+    BATCHED[batched.name] = batched
+
+
+def get(name: str) -> BatchedScheme | None:
+    """The batched laws of scheme `name`, or None."""
+    return BATCHED.get(name)
+
+
+def _arr(values: Sequence[float]) -> Array:
+    return np.array(values, dtype=np.float64)
+
+
+class BatchReaching:
+    """`hil.control.sliding.ReachingLaw.term` of each case."""
+
+    def __init__(self, laws: Sequence[ReachingLaw]) -> None:
+        self.epsilon = _arr([r.epsilon for r in laws])
+        self.boundary = np.array([r.boundary_layer for r in laws], dtype=bool)
+        self.all_boundary = bool(self.boundary.all())
+        self.fast = np.array([r.fast for r in laws], dtype=bool)
+        self.any_fast = bool(self.fast.any())
+        self.k1 = _arr([r.k1 for r in laws])
+        self.k2 = _arr([r.k2 for r in laws])
+        self.rho = _arr([r.rho for r in laws])  # an array exponent: np.power's exact path
+
+    def term(self, s: Array) -> Array:
+        v = s / self.epsilon
+        w = np.where(v >= 1.0, 1.0, np.where(v <= -1.0, -1.0, v))
+        if not self.all_boundary:
+            sign = np.where(s > 0, 1.0, np.where(s < 0, -1.0, 0.0))
+            w = np.where(self.boundary, w, sign)
+        if self.any_fast:
+            fast = w + (np.copysign(self.k1 * np.power(np.abs(s), self.rho), s) + self.k2 * s)
+            w = np.where(self.fast, fast, w)
+        return w
+
+
+class PaperMasterBatch:
+    """`hil.control.paper_master.MasterController` (adaptation off) of each case."""
+
+    def __init__(self, params: Sequence[Any], period_s: float) -> None:
+        ps = [p.master for p in params]
+        self.h = 0.5 * period_s
+        self.M = _arr([p.target.mass_kg for p in ps])
+        self.B = _arr([p.target.damping_nspm for p in ps])
+        self.K = _arr([p.target.stiffness_npm for p in ps])
+        m_hat = [p.mass_bounds.geometric_mean for p in ps]
+        b_hat = [p.damping_bounds.mean for p in ps]
+        r = [p.mass_bounds.ratio_sqrt for p in ps]
+        t = [p.target for p in ps]
+        self.r = _arr(r)
+        self.r1 = _arr([ri + 1.0 for ri in r])
+        self.eta1 = _arr([p.eta1 for p in ps])
+        # the parenthesised constants of gain() and equivalent(), as the scalar law evaluates them
+        self.c_v = _arr([
+            p.damping_bounds.half_width / p.mass_bounds.min + abs(ti.damping_nspm / ti.mass_kg) * (ri + 1.0)
+            for p, ti, ri in zip(ps, t, r, strict=True)
+        ])  # fmt: skip
+        self.c_spring = _arr([abs(ti.stiffness_npm / ti.mass_kg) * (ri + 1.0) for ti, ri in zip(t, r, strict=True)])
+        self.e_f = _arr([m / ti.mass_kg - 1.0 for m, ti in zip(m_hat, t, strict=True)])
+        self.e_0 = _arr([m * 0.0 / ti.mass_kg for m, ti in zip(m_hat, t, strict=True)])  # f_0 = 0 (no adapter)
+        self.e_v = _arr([bh - m * ti.damping_nspm / ti.mass_kg for m, bh, ti in zip(m_hat, b_hat, t, strict=True)])
+        self.e_x = _arr([m * ti.stiffness_npm / ti.mass_kg for m, ti in zip(m_hat, t, strict=True)])
+        self.neg_m = _arr([-m for m in m_hat])
+        self.reaching = BatchReaching([p.reaching for p in ps])
+        n = len(ps)
+        self.int_x = np.zeros(n)
+        self.int_f = np.zeros(n)
+        self._prev: tuple[Array, Array] | None = None
+
+    def step(self, x_m: Array, dx_m: Array, f_h: Array, slave: SlaveArrays) -> BatchCommand:
+        x, v = x_m, dx_m
+        if self._prev is not None:
+            px, pf = self._prev
+            self.int_x = self.int_x + self.h * (x + px)
+            self.int_f = self.int_f + self.h * (f_h + pf)
+        self._prev = (x, f_h)
+        s = v + (self.B * x + self.K * self.int_x - self.int_f) / self.M
+        r = self.r
+        spring = self.c_spring * np.abs(x)
+        k = r * (self.eta1 + self.r1 * np.abs(f_h) / self.M + self.c_v * np.abs(v) + spring)
+        u0 = self.e_f * f_h - self.e_0 + self.e_v * v - self.e_x * x
+        u1 = self.neg_m * k * self.reaching.term(s)
+        return BatchCommand(u0 + u1, s, np.zeros_like(s))
+
+
+class PaperSlaveBatch:
+    """`hil.control.paper_slave.SlaveController` of each case (the configured target: no adapted one sent)."""
+
+    def __init__(self, params: Sequence[Any], period_s: float) -> None:
+        ps = [p.slave for p in params]
+        m_hat = [p.mass_bounds.geometric_mean for p in ps]
+        r = [p.mass_bounds.ratio_sqrt for p in ps]
+        c = [1.0 / (p.beta * p.gamma) for p in ps]
+        self.m_hat = _arr(m_hat)
+        self.b_hat = _arr([p.damping_bounds.mean for p in ps])
+        self.r = _arr(r)
+        self.r1 = _arr([ri + 1.0 for ri in r])
+        self.c = _arr(c)
+        self.c_r1 = _arr([ci * (ri + 1.0) for ci, ri in zip(c, r, strict=True)])
+        self.beta = _arr([p.beta for p in ps])
+        self.gamma = _arr([p.gamma for p in ps])
+        self.gamma2 = _arr([2.0 - p.gamma for p in ps])
+        self.eta2 = _arr([p.eta2 for p in ps])
+        self.c_vs = _arr([p.damping_bounds.half_width / p.mass_bounds.min for p in ps])
+        self.M = _arr([p.target.mass_kg for p in ps])
+        self.B = _arr([p.target.damping_nspm for p in ps])
+        self.K = _arr([p.target.stiffness_npm for p in ps])
+        self.reaching = BatchReaching([p.reaching for p in ps])
+
+    def step(self, x_s: Array, dx_s: Array, f_e: Array, master: MasterArrays) -> BatchCommand:
+        x_m, v_m, f_h = master.x_m, master.dx_m, master.f_h
+        e = x_m - x_s
+        de = v_m - dx_s
+        ade = np.abs(de)
+        s = e + self.beta * np.copysign(np.power(ade, self.gamma), de)
+        a_m = (f_h - self.B * v_m - self.K * x_m) / self.M
+        p2 = np.power(ade, self.gamma2)
+        u0 = self.m_hat * (self.c * np.copysign(p2, de) + a_m) + self.b_hat * dx_s + f_e
+        k = self.r * (self.eta2 + self.r1 * np.abs(a_m) + self.c_vs * np.abs(dx_s)) + self.c_r1 * p2
+        u1 = self.m_hat * k * self.reaching.term(s)
+        return BatchCommand(u0 + u1, s, np.zeros_like(s))
+
+
+class PDGainsBatch:
+    """`hil.control.pd.PDGains.force_n` of each case."""
+
+    def __init__(self, gains: Sequence[Any]) -> None:
+        self.kp = _arr([g.kp_npm for g in gains])
+        self.kd = _arr([g.kd_nspm for g in gains])
+
+    def force_n(self, x_d: Array, v_d: Array, x: Array, v: Array) -> Array:
+        return self.kp * (x_d - x) + self.kd * (v_d - v)
+
+
+class PositionPositionMasterBatch:
+    """`hil.control.position_position.PositionPositionMaster` of each case."""
+
+    def __init__(self, params: Sequence[Any], period_s: float) -> None:
+        self.gains = PDGainsBatch([p.master_pd for p in params])
+
+    def step(self, x_m: Array, dx_m: Array, f_h: Array, slave: SlaveArrays) -> BatchCommand:
+        u = self.gains.force_n(slave.x_s, slave.dx_s, x_m, dx_m)
+        return BatchCommand(u, slave.x_s - x_m, np.zeros_like(u))
+
+
+class PDTrackingSlaveBatch:
+    """`hil.control.pd_tracking.PDTrackingSlave` of each case (pp and pf)."""
+
+    def __init__(self, params: Sequence[Any], period_s: float) -> None:
+        self.gains = PDGainsBatch([p.slave_pd for p in params])
+
+    def step(self, x_s: Array, dx_s: Array, f_e: Array, master: MasterArrays) -> BatchCommand:
+        u = self.gains.force_n(master.x_m, master.dx_m, x_s, dx_s)
+        return BatchCommand(u, master.x_m - x_s, np.zeros_like(u))
+
+
+class ForceReflectionMasterBatch:
+    """`hil.control.force_reflection.ForceReflectionMaster` of each case."""
+
+    def __init__(self, params: Sequence[Any], period_s: float) -> None:
+        self.neg_gain = _arr([-p.force_gain for p in params])
+
+    def step(self, x_m: Array, dx_m: Array, f_h: Array, slave: SlaveArrays) -> BatchCommand:
+        u = self.neg_gain * slave.f_e
+        return BatchCommand(u, slave.x_s - x_m, np.zeros_like(u))
+
+
+class WaveMasterBatch:
+    """`hil.control.wave_master.WaveMaster` of each case (`hil.control.wave.master_port`)."""
+
+    def __init__(self, params: Sequence[Any], period_s: float) -> None:
+        self.b = _arr([p.wave.impedance_nspm for p in params])
+        self.root = _arr([math.sqrt(2.0 * p.wave.impedance_nspm) for p in params])
+
+    def step(self, x_m: Array, dx_m: Array, f_h: Array, slave: SlaveArrays) -> BatchCommand:
+        w_in = slave.wave
+        force = self.b * dx_m - self.root * w_in
+        wave = self.root * dx_m - w_in
+        return BatchCommand(-force, slave.x_s - x_m, wave)
+
+
+class WaveSlaveBatch:
+    """`hil.control.wave_slave.WaveSlave` of each case (`hil.control.wave.corrected_wave`, `slave_backward`)."""
+
+    def __init__(self, params: Sequence[Any], period_s: float) -> None:
+        b = [p.wave.impedance_nspm for p in params]
+        gains = [p.slave_pd for p in params]
+        self.dt = period_s
+        self.gains = PDGainsBatch(gains)
+        self.drift = np.array([p.wave.drift_gain_per_s != 0.0 for p in params], dtype=bool)
+        self.any_drift = bool(self.drift.any())
+        self.c_drift = _arr([math.sqrt(0.5 * bi) * p.wave.drift_gain_per_s for bi, p in zip(b, params, strict=True)])
+        self.root = _arr([math.sqrt(2.0 * bi) for bi in b])
+        self.back = _arr([math.sqrt(2.0 / bi) for bi in b])
+        self.den = _arr([bi + g.kd_nspm + g.kp_npm * period_s for bi, g in zip(b, gains, strict=True)])
+        self.x_d = np.zeros(len(b))
+
+    def step(self, x_s: Array, dx_s: Array, f_e: Array, master: MasterArrays) -> BatchCommand:
+        g = self.gains
+        u_in = master.wave
+        err = master.x_m - x_s
+        if self.any_drift:
+            limit = np.abs(u_in)
+            corrected = u_in + self.c_drift * err
+            clipped = np.where(corrected < -limit, -limit, np.where(corrected > limit, limit, corrected))
+            u_in = np.where(self.drift, clipped, u_in)
+        v_d = (self.root * u_in + g.kd * dx_s - g.kp * (self.x_d - x_s)) / self.den
+        self.x_d = self.x_d + self.dt * v_d
+        force = g.force_n(self.x_d, v_d, x_s, dx_s)
+        return BatchCommand(force, err, u_in - self.back * force)
+
+
+def _paper_supported(params: Any) -> bool:
+    return not params.master.adaptation.enabled
+
+
+register(BatchedScheme("paper", PaperMasterBatch, PaperSlaveBatch, _paper_supported, raises_on_nonfinite=True))
+register(BatchedScheme("pp", PositionPositionMasterBatch, PDTrackingSlaveBatch))
+register(BatchedScheme("pf", ForceReflectionMasterBatch, PDTrackingSlaveBatch))
+register(BatchedScheme("wave", WaveMasterBatch, WaveSlaveBatch))
