@@ -123,6 +123,7 @@ class _Side:
         self.ideal = ideal
         if ideal:
             self.limit_n = np.full(n, math.inf)
+            self.neg_limit_n = -self.limit_n
             return
         self.inc = np.array([d.increments_per_m for d in drives])
         self.res = np.array([d.force_resolution_n for d in drives])
@@ -131,7 +132,9 @@ class _Side:
         self.f_high = np.array([float(hi) for _, hi in ranges])
         self.rated = np.array([d.rated_force_n for d in drives])
         self.max_permille = np.array([float(d.max_torque_permille) for d in drives])
+        self.min_permille = -self.max_permille
         self.limit_n = np.array([d.max_force_n for d in drives])
+        self.neg_limit_n = -self.limit_n
         self.pending = np.zeros(n)  # per mille, latched at the next read
         self.latched = np.zeros(n)
 
@@ -140,10 +143,10 @@ class _Side:
         if self.ideal:
             return self.x, self.v, f_true
         inc = self.inc
-        xc = np.clip(np.rint(self.x * inc) + 0.0, -I32_MAX, I32_MAX)
-        vc = np.clip(np.rint(self.v * inc) + 0.0, -I32_MAX, I32_MAX)
-        c = f_true / self.res
-        fc = np.where(c <= self.f_low, self.f_low, np.where(c >= self.f_high, self.f_high, np.rint(c) + 0.0))
+        # counts beyond the I32 range are not clamped here: such a case is rerun (`_metrics`)
+        xc = np.rint(self.x * inc) + 0.0  # + 0.0: no -0.0 (an int count has no sign of zero)
+        vc = np.rint(self.v * inc) + 0.0
+        fc = np.rint(np.minimum(np.maximum(f_true / self.res, self.f_low), self.f_high)) + 0.0
         self.latched = self.pending
         return xc / inc, vc / inc, fc * self.res
 
@@ -154,7 +157,7 @@ class _Side:
         else:
             lim = self.max_permille
             permille = u * 1000.0 / self.rated
-            self.pending = np.rint(np.where(permille < -lim, -lim, np.where(permille > lim, lim, permille))) + 0.0
+            self.pending = np.rint(np.minimum(np.maximum(permille, self.min_permille), lim)) + 0.0
             force = self.latched * self.rated / 1000.0
         self.actuator = force
         f = force + external
@@ -163,9 +166,9 @@ class _Side:
         self.v = self.p10 * x + self.p11 * v + self.b1 * f
 
 
-def _clamp(u: np.ndarray, limit: np.ndarray) -> np.ndarray:
-    """`hil.runtime.clamp.clamp` of each case (NaN passes)."""
-    return np.where(u > limit, limit, np.where(u < -limit, -limit, u))
+def _clamp(u: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+    """`hil.runtime.clamp.clamp` of each case, low = -high (NaN passes: maximum and minimum propagate it)."""
+    return np.minimum(np.maximum(u, low), high)
 
 
 def _profiles(scenarios: Sequence[Scenario], steps: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -265,7 +268,7 @@ def lockstep(scenarios: Sequence[Scenario]) -> list[dict[str, Any] | None]:
                 f_h = np.where(noisy_m, f_h + noise_m[k], f_h)
             xm, vm, fh = m.read(f_h)
             cm = master_law.step(xm, vm, fh, sd)
-            m.write(_clamp(cm.u_n, m.limit_n), ext_mid[k, 0] if single else ext_mid[k])
+            m.write(_clamp(cm.u_n, m.neg_limit_n, m.limit_n), ext_mid[k, 0] if single else ext_mid[k])
             r = depth + k
             hist["x_m"][r], hist["dx_m"][r], hist["f_h"][r], hist["w_m"][r] = xm, vm, fh, cm.wave
             # the slave: the master's sample of d periods ago (this one's when d = 0)
@@ -277,7 +280,7 @@ def lockstep(scenarios: Sequence[Scenario]) -> list[dict[str, Any] | None]:
                 f_e = np.where(noisy_m, f_e + noise_s[k], f_e)
             xs, vs, fe = s.read(f_e)
             cs = slave_law.step(xs, vs, fe, md)
-            u_law = _clamp(cs.u_n, s.limit_n)
+            u_law = _clamp(cs.u_n, s.neg_limit_n, s.limit_n)
             s.write(1.0 * u_law + 0.0 * (hold_damping * vs), 0.0)  # the safe hold, tracking (weight 1)
             hist["x_s"][r], hist["dx_s"][r], hist["f_e"][r], hist["w_s"][r] = xs, vs, fe, cs.wave
             cols["u_m"][k], cols["u_s"][k], cols["s_m"][k], cols["s_s"][k] = cm.u_n, cs.u_n, cm.s, cs.s
@@ -288,6 +291,9 @@ def lockstep(scenarios: Sequence[Scenario]) -> list[dict[str, Any] | None]:
                 if done.all():
                     ran = k + 1
                     break
+    # case-major copies, so that each case's columns are contiguous
+    hist = {name: np.ascontiguousarray(a[: depth + ran].T) for name, a in hist.items() if name[0] != "w"}
+    cols = {name: np.ascontiguousarray(a[:ran].T) for name, a in cols.items()}
     return [_metrics(sc, i, hist, cols, depth, int(d[i]), int(d_master[i]), ran, dt, ideal)
             for i, sc in enumerate(scenarios)]  # fmt: skip
 
@@ -297,18 +303,18 @@ def _metrics(
     d_master: int, ran: int, dt: float, ideal: bool,
 ) -> dict[str, Any] | None:  # fmt: skip
     """Case i's metrics from its columns (cut where the scalar engine stops), or None to rerun it."""
-    x_m, x_s = hist["x_m"][depth : depth + ran, i], hist["x_s"][depth : depth + ran, i]
+    x_m, x_s = hist["x_m"][i, depth : depth + ran], hist["x_s"][i, depth : depth + ran]
     bad = np.flatnonzero(~((np.abs(x_m) < 1e3) & (np.abs(x_s) < 1e3)))
     length, reason = (int(bad[0]) + 1, DIVERGED) if bad.size else (ran, None)
     trace: dict[str, np.ndarray] = {"t": np.arange(length) * dt}
     for name in ("x_m", "dx_m", "f_h", "x_s", "dx_s", "f_e"):
-        trace[name] = hist[name][depth : depth + length, i].copy()
+        trace[name] = hist[name][i, depth : depth + length].copy()
     for name in ("u_m", "u_s", "s_m", "s_s"):
-        trace[name] = cols[name][:length, i].copy()
-    x_md = hist["x_m"][depth - d : depth - d + length, i]
-    f_hd = hist["f_h"][depth - d : depth - d + length, i]
-    x_sd = hist["x_s"][depth - d_master : depth - d_master + length, i]
-    f_ed = hist["f_e"][depth - d_master : depth - d_master + length, i]
+        trace[name] = cols[name][i, :length].copy()
+    x_md = hist["x_m"][i, depth - d : depth - d + length]
+    f_hd = hist["f_h"][i, depth - d : depth - d + length]
+    x_sd = hist["x_s"][i, depth - d_master : depth - d_master + length]
+    f_ed = hist["f_e"][i, depth - d_master : depth - d_master + length]
     trace["e_p"] = x_md - trace["x_s"]
     trace["e_f"] = f_hd - trace["f_e"]
     trace["x_m_delayed"], trace["f_h_delayed"] = x_md.copy(), f_hd.copy()

@@ -91,9 +91,26 @@ def position_position_loop(
     return Loop(-P.polymul(c_m, c_s), P.polymul(P.polyadd(a_m, c_m), P.polyadd(a_s, c_s)))
 
 
+_CACHE: dict[tuple[bytes, bytes, float, float], CriticalDelay] = {}
+_CACHE_SIZE = 256
+
+
 def critical_delay(loop: Loop, extra_delay_s: float = 0.0, w_max_rad_s: float = 1e5) -> CriticalDelay:
     """The smallest one-way delay T >= 0 (s) at which 1 + L0(s) e^{-s (2T + extra_delay_s)} has a root on
-    the imaginary axis; 0 if the loop is unstable without delay, inf if |L0| < 1 everywhere."""
+    the imaginary axis; 0 if the loop is unstable without delay, inf if |L0| < 1 everywhere. Remembered
+    for the last loops asked (a sweep over the delay asks for the same loop in every case)."""
+    num, den = np.asarray(loop.num, dtype=float), np.asarray(loop.den, dtype=float)
+    key = (num.tobytes(), den.tobytes(), float(extra_delay_s), float(w_max_rad_s))
+    found = _CACHE.get(key)
+    if found is None:
+        found = _critical_delay(loop, extra_delay_s, w_max_rad_s)
+        if len(_CACHE) >= _CACHE_SIZE:
+            _CACHE.clear()
+        _CACHE[key] = found
+    return found
+
+
+def _critical_delay(loop: Loop, extra_delay_s: float, w_max_rad_s: float) -> CriticalDelay:
     if not loop.stable_without_delay():
         return CriticalDelay(0.0, math.nan, False)
     w = np.logspace(-4, math.log10(w_max_rad_s), 20_001)

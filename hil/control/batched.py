@@ -117,7 +117,7 @@ class BatchReaching:
 
     def term(self, s: Array) -> Array:
         v = s / self.epsilon
-        w = np.where(v >= 1.0, 1.0, np.where(v <= -1.0, -1.0, v))
+        w = np.minimum(np.maximum(v, -1.0), 1.0)  # sat(v), NaN passing as in the scalar law
         if not self.all_boundary:
             sign = np.where(s > 0, 1.0, np.where(s < 0, -1.0, 0.0))
             w = np.where(self.boundary, w, sign)
@@ -158,6 +158,7 @@ class PaperMasterBatch:
         n = len(ps)
         self.int_x = np.zeros(n)
         self.int_f = np.zeros(n)
+        self._zero = np.zeros(n)  # no wave
         self._prev: tuple[Array, Array] | None = None
 
     def step(self, x_m: Array, dx_m: Array, f_h: Array, slave: SlaveArrays) -> BatchCommand:
@@ -173,7 +174,7 @@ class PaperMasterBatch:
         k = r * (self.eta1 + self.r1 * np.abs(f_h) / self.M + self.c_v * np.abs(v) + spring)
         u0 = self.e_f * f_h - self.e_0 + self.e_v * v - self.e_x * x
         u1 = self.neg_m * k * self.reaching.term(s)
-        return BatchCommand(u0 + u1, s, np.zeros_like(s))
+        return BatchCommand(u0 + u1, s, self._zero)
 
 
 class PaperSlaveBatch:
@@ -199,6 +200,7 @@ class PaperSlaveBatch:
         self.B = _arr([p.target.damping_nspm for p in ps])
         self.K = _arr([p.target.stiffness_npm for p in ps])
         self.reaching = BatchReaching([p.reaching for p in ps])
+        self._zero = np.zeros(len(ps))  # no wave
 
     def step(self, x_s: Array, dx_s: Array, f_e: Array, master: MasterArrays) -> BatchCommand:
         x_m, v_m, f_h = master.x_m, master.dx_m, master.f_h
@@ -211,7 +213,7 @@ class PaperSlaveBatch:
         u0 = self.m_hat * (self.c * np.copysign(p2, de) + a_m) + self.b_hat * dx_s + f_e
         k = self.r * (self.eta2 + self.r1 * np.abs(a_m) + self.c_vs * np.abs(dx_s)) + self.c_r1 * p2
         u1 = self.m_hat * k * self.reaching.term(s)
-        return BatchCommand(u0 + u1, s, np.zeros_like(s))
+        return BatchCommand(u0 + u1, s, self._zero)
 
 
 class PDGainsBatch:
@@ -230,10 +232,11 @@ class PositionPositionMasterBatch:
 
     def __init__(self, params: Sequence[Any], period_s: float) -> None:
         self.gains = PDGainsBatch([p.master_pd for p in params])
+        self._zero = np.zeros(len(params))  # no wave
 
     def step(self, x_m: Array, dx_m: Array, f_h: Array, slave: SlaveArrays) -> BatchCommand:
         u = self.gains.force_n(slave.x_s, slave.dx_s, x_m, dx_m)
-        return BatchCommand(u, slave.x_s - x_m, np.zeros_like(u))
+        return BatchCommand(u, slave.x_s - x_m, self._zero)
 
 
 class PDTrackingSlaveBatch:
@@ -241,10 +244,11 @@ class PDTrackingSlaveBatch:
 
     def __init__(self, params: Sequence[Any], period_s: float) -> None:
         self.gains = PDGainsBatch([p.slave_pd for p in params])
+        self._zero = np.zeros(len(params))  # no wave
 
     def step(self, x_s: Array, dx_s: Array, f_e: Array, master: MasterArrays) -> BatchCommand:
         u = self.gains.force_n(master.x_m, master.dx_m, x_s, dx_s)
-        return BatchCommand(u, master.x_m - x_s, np.zeros_like(u))
+        return BatchCommand(u, master.x_m - x_s, self._zero)
 
 
 class ForceReflectionMasterBatch:
@@ -252,10 +256,11 @@ class ForceReflectionMasterBatch:
 
     def __init__(self, params: Sequence[Any], period_s: float) -> None:
         self.neg_gain = _arr([-p.force_gain for p in params])
+        self._zero = np.zeros(len(params))  # no wave
 
     def step(self, x_m: Array, dx_m: Array, f_h: Array, slave: SlaveArrays) -> BatchCommand:
         u = self.neg_gain * slave.f_e
-        return BatchCommand(u, slave.x_s - x_m, np.zeros_like(u))
+        return BatchCommand(u, slave.x_s - x_m, self._zero)
 
 
 class WaveMasterBatch:
