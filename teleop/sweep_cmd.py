@@ -1,6 +1,8 @@
 """`teleop sweep`: tracking and transparency against delay (and any other parameter), as a grid.
 
-`--mode sim` runs each case in the offline engine, in `--workers` processes (2: both cores);
+`--mode sim` runs each case in the offline engine, in `--workers` processes (2: both cores): by default
+the batched engine (`teleop.batch_engine`: the cases it can batch in lockstep chunks, the others in the
+scalar engine; `--engine scalar`, and `--keep-traces`, run every case in the scalar engine alone);
 `--mode hil` runs each case on the real stations through netem, serially, restarting netem and both
 stations for every case (no state carries over from one case to the next), with `--settle` seconds
 after the first master data excluded from the metrics (the scenario's warmup).
@@ -68,6 +70,9 @@ def register(sub: Any) -> None:
     p.add_argument("--resume", metavar="DIR", help="continue the sweep in DIR, or the partial one a killed sweep "
                    "left in DIR.tmp-*: run only the cases not done")  # fmt: skip
     p.add_argument("--workers", type=positive_int, default=2, help="sim: worker processes (2)")
+    p.add_argument("--engine", choices=("auto", "scalar"), default="auto",
+                   help="sim: auto batches the cases it can (numpy lockstep, the same metrics; the others run alone), "
+                   "scalar runs each case alone (auto)")  # fmt: skip
     p.add_argument("--keep-traces", action="store_true",
                    help="sim: keep each case's trace.arrows and recording.rrd (hil cases always do)")  # fmt: skip
     p.add_argument("--rerun-connect", type=rerun_url, metavar="URL",
@@ -283,14 +288,36 @@ def run(args: argparse.Namespace) -> int:
         return _sweep(args, spec, base, cases, old_rows, src, tmp, out)
 
 
+def _work(
+    args: argparse.Namespace, mode: str, todo: list[Case], workers: int
+) -> tuple[list[list[Case]], Any, dict[str, int]]:
+    """The units of work, their unit runner and the engine's split (cases batched, cases scalar)."""
+    from teleop.batch_engine import plan, scalar_reason
+    from teleop.sweep_runners import one_case, sim_batch, sim_case
+
+    if mode == "hil":
+        from teleop.sweep_hil import hil_case  # zenoh and the stations' analysis: only for a hil sweep
+
+        runner = functools.partial(one_case, functools.partial(hil_case, rerun_connect=args.rerun_connect))
+        return [[c] for c in todo], runner, {"batched": 0, "scalar": len(todo)}
+    if args.engine == "scalar" or args.keep_traces:  # traces: the scalar engine keeps them
+        runner = functools.partial(one_case, functools.partial(sim_case, keep_traces=args.keep_traces))
+        return [[c] for c in todo], runner, {"batched": 0, "scalar": len(todo)}
+    # lockstep chunks: about 4 per worker and group at least (a Ctrl-C keeps the chunks done), the scalar cases alone
+    units = [[todo[i] for i in u] for u in plan([c.scenario for c in todo], parts=4 * workers)]
+    scalar = sum(scalar_reason(c.scenario) is not None for c in todo)
+    return units, sim_batch, {"batched": len(todo) - scalar, "scalar": scalar}
+
+
 def _sweep(
     args: argparse.Namespace, spec: dict[str, Any], base: Scenario, cases: list[Case],
     old_rows: dict[str, dict[str, Any]], src: Path | None, tmp: Path, out: Path,
 ) -> int:  # fmt: skip
-    from teleop.sweep_runners import run_cases, sim_case  # the engine (numpy, python-can): not for the parser
+    from teleop.sweep_runners import run_units  # the engine (numpy, python-can): not for the parser
 
     mode = spec["mode"]
     spec = {**spec, "code_version": code_version(), "cases": len(cases)}
+    workers = 1 if mode == "hil" else args.workers
     names = ["delay_ms", *spec["params"]]
     header = {"mode": mode, "code_version": spec["code_version"], "parameters": names}
     rows: dict[str, dict[str, Any]] = {}
@@ -306,6 +333,8 @@ def _sweep(
             todo.append(case)
             if (tmp / "cases" / case.case_id).exists():  # what a killed run of the case left (resumed in place)
                 shutil.rmtree(tmp / "cases" / case.case_id)
+    units, runner, engine = _work(args, mode, todo, workers)
+    spec["engine"] = engine
     (tmp / "cases").mkdir(exist_ok=True)
     write_text(tmp / "scenario.toml", to_toml(base))  # atomic: a kill leaves a partial sweep --resume reads
     write_results(tmp, header, list(rows.values()))
@@ -314,6 +343,8 @@ def _sweep(
     progress = Progress(len(todo), f"teleop sweep ({mode})")
     if len(todo) < len(cases):
         sys.stderr.write(f"teleop sweep: {len(cases) - len(todo)} of {len(cases)} cases already done\n")
+    if mode == "sim" and todo:
+        sys.stderr.write(f"teleop sweep: engine: {engine['batched']} cases batched, {engine['scalar']} scalar\n")
 
     def on_done(case: Case, outcome: Outcome) -> None:
         metrics, failure = outcome
@@ -324,18 +355,11 @@ def _sweep(
         label = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in case.params.items())
         progress.advance(f"{label}: {row['status']}")
 
-    if mode == "hil":
-        from teleop.sweep_hil import hil_case  # zenoh and the stations' analysis: only for a hil sweep
-
-        runner = functools.partial(hil_case, rerun_connect=args.rerun_connect)
-    else:
-        runner = functools.partial(sim_case, keep_traces=args.keep_traces)
-    workers = 1 if mode == "hil" else args.workers
     t0 = time.monotonic()
     interrupted = False
     try:
         with progress.ticking():
-            run_cases(todo, runner, tmp / "cases", workers, on_done)
+            run_units(units, runner, tmp / "cases", workers, on_done)
     except KeyboardInterrupt:
         interrupted = True
         sys.stderr.write("\nteleop sweep: interrupted; writing the cases done so far\n")

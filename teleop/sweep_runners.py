@@ -1,22 +1,27 @@
-"""Running a sweep's cases, and the offline engine's runner.
+"""Running a sweep's cases, and the offline engine's runners.
 
 A runner takes a case and its directory and returns the case's metrics and, if the case could not be
 run, why (an unstable case is a result, not a failure). `run_cases` runs them inline (`workers` 1)
 or in a pool of worker processes and hands each outcome to the caller, in the main process, as
-soon as it is known. This module imports only what a worker needs (the engine), so that a worker
+soon as it is known. `run_units` does the same with units of several cases (a unit runner returns one
+outcome per case): `sim_batch` runs a unit of `teleop.batch_engine.plan` (the batched engine's lockstep
+chunk, or one case in the scalar engine). This module imports only what a worker needs (the engine), so that a worker
 starts in a fraction of a second; the real stations' runner is `teleop.sweep_hil.hil_case`.
 """
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
 import os
 import signal
+import sys
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
+from teleop.batch_engine import lockstep, scalar_reason
 from teleop.child import die_with_parent
 from teleop.engine import simulate
 from teleop.rundir import write_json
@@ -24,6 +29,7 @@ from teleop.sweep import Case
 
 Outcome = tuple[dict[str, Any] | None, str | None]
 Runner = Callable[[Case, Path], Outcome]
+UnitRunner = Callable[[list[Case], Path], list[Outcome]]
 
 
 def sim_case(case: Case, case_dir: Path, keep_traces: bool = False) -> Outcome:
@@ -44,6 +50,36 @@ def sim_case(case: Case, case_dir: Path, keep_traces: bool = False) -> Outcome:
     return result.metrics, None
 
 
+def sim_batch(cases: list[Case], cases_dir: Path) -> list[Outcome]:
+    """A unit of `teleop.batch_engine.plan` in the offline engine: a lockstep chunk of the batched engine (a case
+    it hands back, whose trace went non-finite or out of the drive's range, reruns in the scalar engine), or one
+    case in the scalar engine. Writes each case's metrics.json and scenario.json, as `sim_case`."""
+    if len(cases) == 1 and scalar_reason(cases[0].scenario) is not None:
+        return [sim_case(cases[0], cases_dir / cases[0].case_id)]
+    try:
+        results = lockstep([c.scenario for c in cases])
+    except Exception as exc:  # a bug of the batched engine must not cost the cases: the scalar engine runs them
+        sys.stderr.write(f"teleop sweep: batched engine failed ({type(exc).__name__}: {exc}); "
+                         f"running its {len(cases)} cases in the scalar engine\n")  # fmt: skip
+        results = [None] * len(cases)
+    outcomes: list[Outcome] = []
+    for case, metrics in zip(cases, results, strict=True):
+        case_dir = cases_dir / case.case_id
+        if metrics is None:
+            outcomes.append(sim_case(case, case_dir))
+            continue
+        case_dir.mkdir(parents=True, exist_ok=True)
+        write_json(case_dir / "metrics.json", metrics)
+        write_json(case_dir / "scenario.json", case.scenario.record())
+        outcomes.append((metrics, None))
+    return outcomes
+
+
+def one_case(runner: Runner, unit: list[Case], cases_dir: Path) -> list[Outcome]:
+    """A unit runner from a case runner, for units of one case."""
+    return [runner(unit[0], cases_dir / unit[0].case_id)]
+
+
 def _init_worker(parent_pid: int) -> None:
     """A pool worker: Ctrl-C is the main process's to handle; SIGTERM, sent when the main process dies
     (teleop.child), ends the worker."""
@@ -58,25 +94,37 @@ def run_cases(
     """Run every case (inline, or in `workers` processes that ignore Ctrl-C, the main process stops them,
     and die with the main process if it is killed); call on_done(case, outcome) in this process as each
     finishes."""
-    if workers <= 1 or len(cases) <= 1:
-        for case in cases:
-            on_done(case, runner(case, cases_dir / case.case_id))
+    run_units([[c] for c in cases], functools.partial(one_case, runner), cases_dir, workers, on_done)
+
+
+def run_units(
+    units: list[list[Case]], runner: UnitRunner, cases_dir: Path, workers: int,
+    on_done: Callable[[Case, Outcome], None],
+) -> None:  # fmt: skip
+    """`run_cases` by units of cases: runner(unit, cases_dir) gives the outcome of each case of the unit; on_done
+    is called for each case of a unit as the unit finishes."""
+    if workers <= 1 or len(units) <= 1:
+        for unit in units:
+            for case, outcome in zip(unit, runner(unit, cases_dir), strict=True):
+                on_done(case, outcome)
         return
     ctx = multiprocessing.get_context("spawn")  # fresh workers: no inherited threads or locks
     with ProcessPoolExecutor(
         max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(os.getpid(),)
     ) as pool:
-        futures = {pool.submit(runner, c, cases_dir / c.case_id): c for c in cases}
+        futures = {pool.submit(runner, u, cases_dir): u for u in units}
         try:
             pending = set(futures)
             while pending:
                 finished, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for f in finished:
+                    unit = futures[f]
                     try:
-                        outcome = f.result()
-                    except Exception as exc:  # a worker that died: this case failed, the others go on
-                        outcome = (None, f"worker failed: {type(exc).__name__}: {exc}")
-                    on_done(futures[f], outcome)
+                        outcomes = f.result()
+                    except Exception as exc:  # a worker that died: its cases failed, the others go on
+                        outcomes = [(None, f"worker failed: {type(exc).__name__}: {exc}")] * len(unit)
+                    for case, outcome in zip(unit, outcomes, strict=True):
+                        on_done(case, outcome)
         except KeyboardInterrupt:
             pool.shutdown(wait=True, cancel_futures=True)
             raise

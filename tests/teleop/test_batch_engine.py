@@ -1,0 +1,129 @@
+"""The batched engine (`teleop.batch_engine`) against the scalar one (`teleop.engine.simulate`): the same metrics
+for every built-in scheme, and the scalar engine for what it does not batch."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from hil.control import batched, registry
+from hil.control.builtin import PaperParams
+from hil.control.params import SchemeParams
+from hil.control.target_adaptation import TargetAdaptationParams
+from hil.plant.world import Impedance
+from teleop import batch_engine
+from teleop.batch_engine import lockstep, plan, scalar_reason, simulate_many
+from teleop.engine import simulate
+from teleop.scenario import Scenario
+from teleop.sweep_results import flatten
+
+REL = 1e-9
+
+
+def assert_same_metrics(batch: dict, scalar: dict, what: str) -> None:
+    """Every key the same; numbers to REL relative (NaN for NaN), the others equal."""
+    fb, fs = flatten(batch), flatten(scalar)
+    assert fb.keys() == fs.keys(), f"{what}: keys differ: {sorted(fb.keys() ^ fs.keys())}"
+    for key, s in fs.items():
+        b = fb[key]
+        if isinstance(s, bool) or not isinstance(s, float):
+            assert b == s and type(b) is type(s), f"{what}: {key}: {b!r} != {s!r}"
+        elif math.isnan(s):
+            assert isinstance(b, float) and math.isnan(b), f"{what}: {key}: {b!r} != nan"
+        else:
+            assert b == pytest.approx(s, rel=REL, abs=0.0), f"{what}: {key}: {b!r} != {s!r}"
+
+
+def grid(controller: str, paper: bool = False) -> list[Scenario]:
+    """A few delays, with an unstable case for pp and pf (1 s one way), short runs."""
+    duration = 1.0 if paper else 3.0  # the paper's timing: ten times the steps
+    return [
+        Scenario(controller=controller, delay_ms=d, duration_s=duration, warmup_s=0.3, paper=paper)
+        for d in (0.0, 10.0, 200.0, 1000.0 if not paper else 500.0)
+    ]
+
+
+@pytest.mark.parametrize("controller", ["paper", "pp", "pf", "wave"])
+def test_every_builtin_scheme_gives_the_scalar_metrics(controller):
+    scenarios = grid(controller)
+    results = lockstep(scenarios)
+    stable = []
+    for sc, metrics in zip(scenarios, results, strict=True):
+        assert metrics is not None, f"{controller} at {sc.delay_ms} ms handed back to the scalar engine"
+        assert_same_metrics(metrics, simulate(sc).metrics, f"{controller} at {sc.delay_ms:g} ms")
+        stable.append(metrics["stable"])
+    if controller in ("pp", "pf"):  # the 1 s case is beyond the baselines' critical delay (pp: growing slowly)
+        assert results[-1]["linear_stable"] is False
+    if controller == "pf":
+        assert not stable[-1] and "limit cycle" in results[-1]["unstable_reason"]
+    assert stable[0]
+
+
+@pytest.mark.parametrize("controller", ["paper", "pp", "pf", "wave"])
+def test_the_papers_timing_too(controller):
+    scenarios = grid(controller, paper=True)
+    for sc, metrics in zip(scenarios, lockstep(scenarios), strict=True):
+        assert metrics is not None
+        assert_same_metrics(metrics, simulate(sc).metrics, f"{controller} (paper timing) at {sc.delay_ms:g} ms")
+
+
+def test_per_case_parameters_plants_profiles_noise_and_a_diverging_case():
+    base = Scenario(controller="paper", duration_s=2.0, warmup_s=0.3, delay_ms=50.0)
+    slave = base.params.slave
+    scenarios = [
+        base,
+        base.replace(force_noise_std_n=0.05, seed=3),
+        base.replace(operator={"kind": "sine", "amplitude_n": 5.0, "frequency_hz": 1.0}),
+        base.replace(hand=Impedance(0.5, 2.0, 10.0), delay_ms=120.0),
+        base.replace(controllers=SchemeParams({"paper": PaperParams(slave=type(slave)(beta=5.0, gamma=1.3))})),
+    ]
+    for sc, metrics in zip(scenarios, lockstep(scenarios), strict=True):
+        assert metrics is not None
+        assert_same_metrics(metrics, simulate(sc).metrics, f"{sc}")
+    # the paper's design with a 50 ms step diverges: the run stops where the scalar engine's does
+    fast = {"reaching": {"fast": True}}
+    diverging = [
+        Scenario(paper=True, paper_step_s=step, delay_ms=200.0, duration_s=2.0, warmup_s=0.3)
+        for step in (0.05, 0.04)
+    ]
+    diverging.append(diverging[0].replace(controllers=SchemeParams.from_table({"paper": {"master": fast}}, "c")))
+    for sc in diverging:
+        (metrics,) = simulate_many([sc])
+        assert_same_metrics(metrics, simulate(sc).metrics, f"diverging {sc.paper_step_s}")
+    assert simulate_many(diverging[:1])[0]["unstable_reason"] == "position diverged beyond 1000 m"
+
+
+def test_what_is_not_batched_runs_in_the_scalar_engine(monkeypatch):
+    adapting = PaperParams(master=PaperParams().master.__class__(adaptation=TargetAdaptationParams(enabled=True)))
+    base = Scenario(duration_s=1.0, warmup_s=0.2)
+    fallback = [
+        base.replace(controllers=SchemeParams({"paper": adapting})),
+        base.replace(wall_m=0.05),
+        base.replace(estimator=base.estimator.__class__(enabled=True)),
+    ]
+    assert all(scalar_reason(sc) is not None for sc in fallback)
+    assert scalar_reason(base) is None
+    assert set(batched.BATCHED) >= {"paper", "pp", "pf", "wave"}
+    assert set(batched.BATCHED) <= set(registry.names())
+    units = plan([base, *fallback, base.replace(delay_ms=100.0)], parts=1)
+    assert sorted(map(sorted, units)) == [[0, 4], [1], [2], [3]]
+    calls = []
+    real = batch_engine.simulate
+
+    def counting(sc, *args, **kwargs):
+        calls.append(sc)
+        return real(sc, *args, **kwargs)
+
+    monkeypatch.setattr(batch_engine, "simulate", counting)
+    metrics = simulate_many([base, fallback[1]])
+    assert calls == [fallback[1]]  # the batched case did not go through the scalar engine
+    assert_same_metrics(metrics[1], real(fallback[1]).metrics, "wall")
+
+
+def test_a_scheme_without_a_batched_step_falls_back(monkeypatch):
+    monkeypatch.delitem(batched.BATCHED, "wave")
+    sc = Scenario(controller="wave", duration_s=1.0, warmup_s=0.2)
+    assert "no batched step" in scalar_reason(sc)
+    (metrics,) = simulate_many([sc])
+    assert_same_metrics(metrics, simulate(sc).metrics, "wave, scalar")
