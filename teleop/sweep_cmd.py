@@ -351,15 +351,17 @@ def _sweep(
         row = case_row(case.case_id, case.params, metrics, failure)
         row["code_version"] = spec["code_version"]  # a resumed sweep may mix versions: each row says which
         rows[case.case_id] = row
-        write_results(tmp, header, list(rows.values()))  # what a killed sweep leaves behind is resumable
         label = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in case.params.items())
         progress.advance(f"{label}: {row['status']}")
+
+    def save() -> None:  # after every unit (a case, or a lockstep chunk): what a killed sweep leaves is resumable
+        write_results(tmp, header, list(rows.values()))
 
     t0 = time.monotonic()
     interrupted = False
     try:
         with progress.ticking():
-            run_units(units, runner, tmp / "cases", workers, on_done)
+            run_units(units, runner, tmp / "cases", workers, on_done, save)
     except KeyboardInterrupt:
         interrupted = True
         sys.stderr.write("\nteleop sweep: interrupted; writing the cases done so far\n")

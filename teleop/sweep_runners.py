@@ -99,14 +99,16 @@ def run_cases(
 
 def run_units(
     units: list[list[Case]], runner: UnitRunner, cases_dir: Path, workers: int,
-    on_done: Callable[[Case, Outcome], None],
+    on_done: Callable[[Case, Outcome], None], after_unit: Callable[[], None] | None = None,
 ) -> None:  # fmt: skip
     """`run_cases` by units of cases: runner(unit, cases_dir) gives the outcome of each case of the unit; on_done
-    is called for each case of a unit as the unit finishes."""
+    is called for each case of a unit as the unit finishes, then after_unit() once (e.g. to save the results)."""
     if workers <= 1 or len(units) <= 1:
         for unit in units:
             for case, outcome in zip(unit, runner(unit, cases_dir), strict=True):
                 on_done(case, outcome)
+            if after_unit is not None:
+                after_unit()
         return
     ctx = multiprocessing.get_context("spawn")  # fresh workers: no inherited threads or locks
     with ProcessPoolExecutor(
@@ -125,6 +127,8 @@ def run_units(
                         outcomes = [(None, f"worker failed: {type(exc).__name__}: {exc}")] * len(unit)
                     for case, outcome in zip(unit, outcomes, strict=True):
                         on_done(case, outcome)
+                    if after_unit is not None:
+                        after_unit()
         except KeyboardInterrupt:
             pool.shutdown(wait=True, cancel_futures=True)
             raise
