@@ -106,25 +106,35 @@ def run_unit(scenarios: Sequence[Scenario]) -> list[dict[str, Any]]:
     return [simulate(sc).metrics if m is None else m for sc, m in zip(scenarios, results, strict=True)]
 
 
-class _Side:
-    """Per-case constants and state of one side's plant behind its drive."""
+class _Plants:
+    """Both sides' plants behind their drives, stacked: lanes [0, n) the masters' (device and hand), [n, 2n) the
+    slaves' (robot and environment). Per-lane constants and state; the float operations of `SampledPlant` /
+    `IdealPlant` over `DeviceHandWorld` / `RobotEnvironmentWorld` (no wall), lane by lane."""
 
-    def __init__(self, worlds: Sequence[Any], drives: Sequence[Any], dt: float, ideal: bool) -> None:
-        bodies = [w.body for w in worlds]
+    def __init__(self, scenarios: Sequence[Scenario], dt: float, ideal: bool) -> None:
+        worlds = [_worlds(sc) for sc in scenarios]
+        bodies = [w[0].body for w in worlds] + [w[1].body for w in worlds]
         zoh = np.array([zoh_discretisation(b.mass_kg, b.damping_nspm, b.stiffness_npm, dt) for b in bodies])
         self.p00, self.p01, self.p10, self.p11, self.b0, self.b1 = (np.ascontiguousarray(c) for c in zoh.T)
         self.M = np.array([b.mass_kg for b in bodies])
         self.B = np.array([b.damping_nspm for b in bodies])
         self.K = np.array([b.stiffness_npm for b in bodies])
-        n = len(worlds)
-        self.x = np.zeros(n)
-        self.v = np.zeros(n)
-        self.actuator = np.zeros(n)  # the force of the last advance (N), still applied
+        # the force sensor: the hand's reaction on the master (f_h = f_h* - this), the environment's on the slave
+        sensed = [sc.hand for sc in scenarios] + [sc.environment for sc in scenarios]
+        self.s_m = np.array([z.mass_kg for z in sensed])
+        self.s_b = np.array([z.damping_nspm for z in sensed])
+        self.s_k = np.array([z.stiffness_npm for z in sensed])
+        n2 = 2 * len(scenarios)
+        self.n = len(scenarios)
+        self.x = np.zeros(n2)
+        self.v = np.zeros(n2)
+        self.actuator = np.zeros(n2)  # the force of the last advance (N), still applied
         self.ideal = ideal
         if ideal:
-            self.limit_n = np.full(n, math.inf)
+            self.limit_n = np.full(n2, math.inf)
             self.neg_limit_n = -self.limit_n
             return
+        drives = [sc.master_drive for sc in scenarios] + [sc.slave_drive for sc in scenarios]
         self.inc = np.array([d.increments_per_m for d in drives])
         self.res = np.array([d.force_resolution_n for d in drives])
         ranges = [d.force_sensor.count_range for d in drives]
@@ -135,29 +145,40 @@ class _Side:
         self.min_permille = -self.max_permille
         self.limit_n = np.array([d.max_force_n for d in drives])
         self.neg_limit_n = -self.limit_n
-        self.pending = np.zeros(n)  # per mille, latched at the next read
-        self.latched = np.zeros(n)
+        self.pending = np.zeros(n2)  # per mille, latched at the next read
+        self.latched = np.zeros(n2)
 
-    def read(self, f_true: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The sensed x (m), v (m/s), f (N) from the true force f_true (N), and latch the pending torque."""
+    def sense(self, external: np.ndarray) -> np.ndarray:
+        """The true force sensor readings (N), with `external` the operator's force (0 on the slave lanes)."""
+        acc = (self.actuator + external - self.B * self.v - self.K * self.x) / self.M
+        f = self.s_m * acc + self.s_b * self.v + self.s_k * self.x
+        n = self.n
+        np.subtract(external[:n], f[:n], out=f[:n])  # f_h = f_h* - (M_h a + B_h v + K_h x)
+        return f
+
+    def read(self, f_true: np.ndarray, x_out: np.ndarray, v_out: np.ndarray, f_out: np.ndarray) -> None:
+        """The sensed x (m), v (m/s), f (N) into the out arrays, from the true force f_true (N); latch the
+        pending torque."""
         if self.ideal:
-            return self.x, self.v, f_true
+            x_out[:], v_out[:], f_out[:] = self.x, self.v, f_true
+            return
         inc = self.inc
         # counts beyond the I32 range are not clamped here: such a case is rerun (`_metrics`)
         xc = np.rint(self.x * inc) + 0.0  # + 0.0: no -0.0 (an int count has no sign of zero)
         vc = np.rint(self.v * inc) + 0.0
         fc = np.rint(np.minimum(np.maximum(f_true / self.res, self.f_low), self.f_high)) + 0.0
         self.latched = self.pending
-        return xc / inc, vc / inc, fc * self.res
+        np.divide(xc, inc, out=x_out)
+        np.divide(vc, inc, out=v_out)
+        np.multiply(fc, self.res, out=f_out)
 
-    def write(self, u: np.ndarray, external: Any) -> None:
-        """Command u (N) and advance one period with `external` (N) added to the applied force."""
+    def write(self, u: np.ndarray, external: np.ndarray) -> None:
+        """Command u (N, clamped) and advance one period with `external` (N) added to the applied force."""
         if self.ideal:
             force = u
         else:
-            lim = self.max_permille
             permille = u * 1000.0 / self.rated
-            self.pending = np.rint(np.minimum(np.maximum(permille, self.min_permille), lim)) + 0.0
+            self.pending = np.rint(np.minimum(np.maximum(permille, self.min_permille), self.max_permille)) + 0.0
             force = self.latched * self.rated / 1000.0
         self.actuator = force
         f = force + external
@@ -172,8 +193,9 @@ def _clamp(u: np.ndarray, low: np.ndarray, high: np.ndarray) -> np.ndarray:
 
 
 def _profiles(scenarios: Sequence[Scenario], steps: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """The operator's force (N) at each step's sample time and at its midpoint, (steps, cases) or (steps, 1),
-    on the master world's clock (a running sum of dt, as `CoupledBody` keeps it)."""
+    """The operator's force (N) at each step's sample time and at its midpoint, (steps, 2 cases): the masters'
+    lanes, then 0 on the slaves' (whose worlds have no external force). The master world's clock is a running
+    sum of dt, as `CoupledBody` keeps it; each distinct profile is evaluated once per instant."""
     keys: dict[str, int] = {}
     index = []
     for sc in scenarios:
@@ -191,29 +213,37 @@ def _profiles(scenarios: Sequence[Scenario], steps: int, dt: float) -> tuple[np.
             now[k, j] = f(t)
             mid[k, j] = f(t + half)
         t += dt
-    if len(profiles) > 1:
-        idx = np.array(index)
-        return now[:, idx], mid[:, idx]
-    return now, mid
+    n = len(scenarios)
+    out_now, out_mid = np.zeros((steps, 2 * n)), np.zeros((steps, 2 * n))
+    out_now[:, :n], out_mid[:, :n] = now[:, index], mid[:, index]
+    return out_now, out_mid
 
 
-def _noise(scenarios: Sequence[Scenario], steps: int, offset: int) -> np.ndarray | None:
-    """The force-sensor noise (N) of each step (steps, cases), the draws of `ServoAxis` with seed + offset;
-    None without noise."""
+def _noise(scenarios: Sequence[Scenario], steps: int) -> np.ndarray | None:
+    """The force-sensor noise (N) of each step (steps, 2 cases): the draws of each side's `ServoAxis` (seeded
+    with the scenario's seed on the master, seed + 1 on the slave); None without noise."""
     if not any(sc.force_noise_std_n > 0 for sc in scenarios):
         return None
-    out = np.zeros((steps, len(scenarios)))
+    n = len(scenarios)
+    out = np.zeros((steps, 2 * n))
     for i, sc in enumerate(scenarios):
         if sc.force_noise_std_n > 0:
-            rng = random.Random(sc.seed + offset)
             std = sc.force_noise_std_n
-            out[:, i] = [rng.gauss(0.0, std) for _ in range(steps)]
+            for lane, seed in ((i, sc.seed), (n + i, sc.seed + 1)):
+                rng = random.Random(seed)
+                out[:, lane] = [rng.gauss(0.0, std) for _ in range(steps)]
     return out
 
 
 def lockstep(scenarios: Sequence[Scenario]) -> list[dict[str, Any] | None]:
     """Run scenarios of one `group_key` together; the metrics of each, or None for a case to rerun in the
-    scalar engine (its trace went non-finite or reached the drive's count range)."""
+    scalar engine (its trace went non-finite or reached the drive's count range).
+
+    Per period k, as `simulate`: both sides' sensors (the master's world first in the scalar engine, but the
+    two worlds are independent until their samples cross the channel), the master's law on the slave's sample
+    of max(d, 1) periods ago, the slave's on the master's of d periods ago (this period's when d = 0), the
+    clamps, the slave's safe hold (always tracking: without outages every period brings a fresh sample),
+    the drives and one period of both worlds."""
     sc0 = scenarios[0]
     key = group_key(sc0)
     if any(group_key(sc) != key or scalar_reason(sc) is not None for sc in scenarios):
@@ -230,91 +260,86 @@ def lockstep(scenarios: Sequence[Scenario]) -> list[dict[str, Any] | None]:
     params = [sc.params for sc in scenarios]
     master_law = scheme.make_master(params, dt)
     slave_law = scheme.make_slave(params, dt)
-    worlds = [_worlds(sc) for sc in scenarios]
-    m = _Side([w[0] for w in worlds], [sc.master_drive for sc in scenarios], dt, ideal)
-    s = _Side([w[1] for w in worlds], [sc.slave_drive for sc in scenarios], dt, ideal)
-    hand_m = np.array([sc.hand.mass_kg for sc in scenarios])
-    hand_b = np.array([sc.hand.damping_nspm for sc in scenarios])
-    hand_k = np.array([sc.hand.stiffness_npm for sc in scenarios])
-    env_m = np.array([sc.environment.mass_kg for sc in scenarios])
-    env_b = np.array([sc.environment.damping_nspm for sc in scenarios])
-    env_k = np.array([sc.environment.stiffness_npm for sc in scenarios])
-    hold_damping = np.array([-sc.safe_hold.damping_nspm for sc in scenarios])
+    plants = _Plants(scenarios, dt, ideal)
+    hold = np.array([-sc.safe_hold.damping_nspm for sc in scenarios])
     ext_now, ext_mid = _profiles(scenarios, steps, dt)
-    single = ext_now.shape[1] == 1
-    noise_m = noise_s = None
-    if not ideal:
-        noise_m, noise_s = _noise(scenarios, steps, 0), _noise(scenarios, steps, 1)
-    noisy_m = np.array([sc.force_noise_std_n > 0 for sc in scenarios])
-    # history (rows depth + k: period k; the rows before: the peer at rest) and the other trace columns
+    noise = None if ideal else _noise(scenarios, steps)  # the paper's timing has exact sensors
+    noisy = np.tile(np.array([sc.force_noise_std_n > 0 for sc in scenarios]), 2)
+    # the samples sent (row depth + k: period k, the rows before it: the peer at rest), master lanes then slave
+    # lanes; the laws' commands and variables
     rows = depth + steps
-    hist = {name: np.zeros((rows, n)) for name in ("x_m", "dx_m", "f_h", "w_m", "x_s", "dx_s", "f_e", "w_s")}
-    cols = {name: np.zeros((steps, n)) for name in ("u_m", "u_s", "s_m", "s_s")}
-    flat = {name: a.reshape(-1) for name, a in hist.items()}
+    hx, hv, hf, hw = (np.zeros((rows, 2 * n)) for _ in range(4))
+    u_law, s_law = np.zeros((steps, 2 * n)), np.zeros((steps, 2 * n))
+    flat_x, flat_v, flat_f, flat_w = (a.reshape(-1) for a in (hx, hv, hf, hw))
     lane = np.arange(n)
-    from_master = (depth - d) * n + lane  # flat index of the sample the slave receives at k = 0
-    from_slave = (depth - d_master) * n + lane
+    # flat index, at k = 0, of what each lane receives: the masters the slaves' samples, the slaves the masters'
+    received = np.concatenate(((depth - d_master) * 2 * n + n + lane, (depth - d) * 2 * n + lane))
+    to_master, to_slave = received[:n], received[n:]
+    zero = np.zeros(n)
     done = np.zeros(n, dtype=bool)  # diverged or non-finite: nothing more to compute for it
     ran = steps
     with np.errstate(all="ignore"):
         for k in range(steps):
-            # the master: the slave's sample of d_master periods ago, its sensors, its law, its drive
-            at = from_slave + k * n
-            sd = SlaveArrays(flat["x_s"].take(at), flat["dx_s"].take(at), flat["f_e"].take(at), flat["w_s"].take(at))
-            en = ext_now[k, 0] if single else ext_now[k]
-            acc = (m.actuator + en - m.B * m.v - m.K * m.x) / m.M
-            f_h = en - (hand_m * acc + hand_b * m.v + hand_k * m.x)
-            if noise_m is not None:
-                f_h = np.where(noisy_m, f_h + noise_m[k], f_h)
-            xm, vm, fh = m.read(f_h)
-            cm = master_law.step(xm, vm, fh, sd)
-            m.write(_clamp(cm.u_n, m.neg_limit_n, m.limit_n), ext_mid[k, 0] if single else ext_mid[k])
             r = depth + k
-            hist["x_m"][r], hist["dx_m"][r], hist["f_h"][r], hist["w_m"][r] = xm, vm, fh, cm.wave
-            # the slave: the master's sample of d periods ago (this one's when d = 0)
-            at = from_master + k * n
-            md = MasterArrays(flat["x_m"].take(at), flat["dx_m"].take(at), flat["f_h"].take(at), flat["w_m"].take(at))
-            acc = (s.actuator + 0.0 - s.B * s.v - s.K * s.x) / s.M
-            f_e = env_m * acc + env_b * s.v + env_k * s.x
-            if noise_s is not None:
-                f_e = np.where(noisy_m, f_e + noise_s[k], f_e)
-            xs, vs, fe = s.read(f_e)
-            cs = slave_law.step(xs, vs, fe, md)
-            u_law = _clamp(cs.u_n, s.neg_limit_n, s.limit_n)
-            s.write(1.0 * u_law + 0.0 * (hold_damping * vs), 0.0)  # the safe hold, tracking (weight 1)
-            hist["x_s"][r], hist["dx_s"][r], hist["f_e"][r], hist["w_s"][r] = xs, vs, fe, cs.wave
-            cols["u_m"][k], cols["u_s"][k], cols["s_m"][k], cols["s_s"][k] = cm.u_n, cs.u_n, cm.s, cs.s
+            f_true = plants.sense(ext_now[k])
+            if noise is not None:
+                f_true = np.where(noisy, f_true + noise[k], f_true)
+            plants.read(f_true, hx[r], hv[r], hf[r])
+            at = received + k * 2 * n
+            gx, gv, gf = flat_x.take(at), flat_v.take(at), flat_f.take(at)
+            x, v, f = hx[r], hv[r], hf[r]
+            w_s = flat_w.take(to_master + k * 2 * n) if scheme.waves else zero
+            cm = master_law.step(x[:n], v[:n], f[:n], SlaveArrays(gx[:n], gv[:n], gf[:n], w_s))
+            if scheme.waves:
+                hw[r, :n] = cm.wave
+                w_m = flat_w.take(to_slave + k * 2 * n)
+            else:
+                w_m = zero
+            cs = slave_law.step(x[n:], v[n:], f[n:], MasterArrays(gx[n:], gv[n:], gf[n:], w_m))
+            if scheme.waves:
+                hw[r, n:] = cs.wave
+            u = u_law[k]
+            u[:n], u[n:] = cm.u_n, cs.u_n
+            s_law[k, :n], s_law[k, n:] = cm.s, cs.s
+            command = np.minimum(np.maximum(u, plants.neg_limit_n), plants.limit_n)  # hil.runtime.clamp, NaN passes
+            # the safe hold, tracking (weight 1): w u + (1 - w) (-damping v_s)
+            command[n:] = 1.0 * command[n:] + 0.0 * (hold * v[n:])
+            plants.write(command, ext_mid[k])
             if k % 256 == 255:
                 block = slice(r - 255, r + 1)
-                ok = (np.abs(hist["x_m"][block]) < 1e3) & (np.abs(hist["x_s"][block]) < 1e3)
-                done |= ~ok.all(axis=0)
+                ok = np.abs(hx[block]) < 1e3
+                done |= ~(ok[:, :n] & ok[:, n:]).all(axis=0)
                 if done.all():
                     ran = k + 1
                     break
     # case-major copies, so that each case's columns are contiguous
-    hist = {name: np.ascontiguousarray(a[: depth + ran].T) for name, a in hist.items() if name[0] != "w"}
-    cols = {name: np.ascontiguousarray(a[:ran].T) for name, a in cols.items()}
-    return [_metrics(sc, i, hist, cols, depth, int(d[i]), int(d_master[i]), ran, dt, ideal)
+    hist = {name: np.ascontiguousarray(a[: depth + ran].T) for name, a in (("x", hx), ("v", hv), ("f", hf))}
+    cols = {name: np.ascontiguousarray(a[:ran].T) for name, a in (("u", u_law), ("s", s_law))}
+    return [_metrics(sc, i, n, hist, cols, depth, int(d[i]), int(d_master[i]), ran, dt, ideal)
             for i, sc in enumerate(scenarios)]  # fmt: skip
 
 
 def _metrics(
-    sc: Scenario, i: int, hist: dict[str, np.ndarray], cols: dict[str, np.ndarray], depth: int, d: int,
+    sc: Scenario, i: int, n: int, hist: dict[str, np.ndarray], cols: dict[str, np.ndarray], depth: int, d: int,
     d_master: int, ran: int, dt: float, ideal: bool,
 ) -> dict[str, Any] | None:  # fmt: skip
-    """Case i's metrics from its columns (cut where the scalar engine stops), or None to rerun it."""
-    x_m, x_s = hist["x_m"][i, depth : depth + ran], hist["x_s"][i, depth : depth + ran]
+    """Case i's metrics from its columns (lanes i and n + i; cut where the scalar engine stops), or None to
+    rerun it in the scalar engine."""
+    m, s = i, n + i
+    x_m, x_s = hist["x"][m, depth : depth + ran], hist["x"][s, depth : depth + ran]
     bad = np.flatnonzero(~((np.abs(x_m) < 1e3) & (np.abs(x_s) < 1e3)))
     length, reason = (int(bad[0]) + 1, DIVERGED) if bad.size else (ran, None)
+    now = slice(depth, depth + length)
     trace: dict[str, np.ndarray] = {"t": np.arange(length) * dt}
-    for name in ("x_m", "dx_m", "f_h", "x_s", "dx_s", "f_e"):
-        trace[name] = hist[name][i, depth : depth + length].copy()
-    for name in ("u_m", "u_s", "s_m", "s_s"):
-        trace[name] = cols[name][i, :length].copy()
-    x_md = hist["x_m"][i, depth - d : depth - d + length]
-    f_hd = hist["f_h"][i, depth - d : depth - d + length]
-    x_sd = hist["x_s"][i, depth - d_master : depth - d_master + length]
-    f_ed = hist["f_e"][i, depth - d_master : depth - d_master + length]
+    for name, lane, col in (("x_m", m, "x"), ("dx_m", m, "v"), ("f_h", m, "f"), ("x_s", s, "x"), ("dx_s", s, "v"),
+                            ("f_e", s, "f")):  # fmt: skip
+        trace[name] = hist[col][lane, now].copy()
+    for name, lane, col in (("u_m", m, "u"), ("u_s", s, "u"), ("s_m", m, "s"), ("s_s", s, "s")):
+        trace[name] = cols[col][lane, :length].copy()
+    to_slave = slice(depth - d, depth - d + length)
+    to_master = slice(depth - d_master, depth - d_master + length)
+    x_md, f_hd = hist["x"][m, to_slave], hist["f"][m, to_slave]
+    x_sd, f_ed = hist["x"][s, to_master], hist["f"][s, to_master]
     trace["e_p"] = x_md - trace["x_s"]
     trace["e_f"] = f_hd - trace["f_e"]
     trace["x_m_delayed"], trace["f_h_delayed"] = x_md.copy(), f_hd.copy()
@@ -322,7 +347,7 @@ def _metrics(
     if not all(np.isfinite(trace[c]).all() for c in ("x_m", "dx_m", "f_h", "x_s", "dx_s", "f_e", "u_m", "u_s",
                                                     "s_m", "s_s")):  # fmt: skip
         return None  # the scalar engine may have raised (round(nan), a non-finite paper command): rerun
-    if not ideal:  # a count at the drive's range: the world's value may have been infinite (round raises)
+    if not ideal:  # a count beyond the drive's I32: the scalar engine clamps it, or raises on an infinite value
         for name, drive in (("x_m", sc.master_drive), ("dx_m", sc.master_drive), ("x_s", sc.slave_drive),
                             ("dx_s", sc.slave_drive)):  # fmt: skip
             if np.any(np.abs(trace[name]) >= I32_MAX / drive.increments_per_m):

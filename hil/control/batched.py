@@ -11,8 +11,8 @@ case's batched trace is the scalar engine's, bit for bit on this machine.
 
 Only the laws' constant-period form is batched: every step takes the control period (no overruns, as in
 the engine), and neither the paper's target adaptation nor a master target sent to the slave (`supports`
-is False with adaptation on). A law that raises on a non-finite command (the paper's) returns it instead;
-`BatchedScheme.raises_on_nonfinite` tells the runner, which runs such a case in the scalar engine.
+is False with adaptation on). A law that raises on a non-finite command (the paper's) returns it instead:
+the runner hands every case whose trace goes non-finite to the scalar engine.
 
 Schemes register a `BatchedScheme` under their name in `BATCHED` (`register`); `get(name)` is None for a
 scheme without one (the runner then uses the scalar engine).
@@ -76,13 +76,14 @@ def _true(_params: Any) -> bool:
 class BatchedScheme:
     """The batched laws of scheme `name`: make_master / make_slave(params of each case, period_s) -> a law
     stepped every period_s (s); supports(params): whether one case's parameters are batched (else the scalar
-    engine runs it); raises_on_nonfinite: the scalar laws raise on a non-finite command."""
+    engine runs it); waves: the laws send
+    wave variables (False: their wave is always 0 and the runner does not carry it)."""
 
     name: str
     make_master: Callable[[Sequence[Any], float], BatchMasterLaw]
     make_slave: Callable[[Sequence[Any], float], BatchSlaveLaw]
     supports: Callable[[Any], bool] = _true
-    raises_on_nonfinite: bool = False
+    waves: bool = False
 
 
 BATCHED: dict[str, BatchedScheme] = {}
@@ -312,7 +313,7 @@ def _paper_supported(params: Any) -> bool:
     return not params.master.adaptation.enabled
 
 
-register(BatchedScheme("paper", PaperMasterBatch, PaperSlaveBatch, _paper_supported, raises_on_nonfinite=True))
+register(BatchedScheme("paper", PaperMasterBatch, PaperSlaveBatch, _paper_supported))
 register(BatchedScheme("pp", PositionPositionMasterBatch, PDTrackingSlaveBatch))
 register(BatchedScheme("pf", ForceReflectionMasterBatch, PDTrackingSlaveBatch))
-register(BatchedScheme("wave", WaveMasterBatch, WaveSlaveBatch))
+register(BatchedScheme("wave", WaveMasterBatch, WaveSlaveBatch, waves=True))
