@@ -3,7 +3,9 @@
 Runs the real command (a child process, as a user would) twice in the same run: the whole grid with the
 default engine (batched), and a subset of it (`--baseline-cases`, every n-th delay) with `--engine scalar`,
 whose wall time per case, times the grid's cases, is the scalar engine's estimate for the grid. The subset's
-metrics are compared between the two runs (every numeric metric to 1e-9 relative). Prints JSON.
+metrics are compared between the two runs (every numeric metric to 1e-9 relative). Prints JSON, with the CPU
+time (s) of each command and its workers besides the wall time (the machine may be shared: the load average
+before is printed too).
 Target: the grid in <= 60 s on 2 cores.
 Run: .venv/bin/python bench/batch_engine.py [--controller paper,pp,pf,wave] [--cases 1000] [--baseline-cases 16]
 """
@@ -14,6 +16,7 @@ import argparse
 import json
 import math
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -25,13 +28,17 @@ NON_METRICS = ("case_id", "status", "reason", "code_version")
 
 
 def sweep(out: Path, delays: list[float], controllers: str, duration: float, workers: int, engine: str,
-          plots: bool) -> tuple[float, subprocess.CompletedProcess]:  # fmt: skip
+          plots: bool) -> tuple[float, float, subprocess.CompletedProcess]:  # fmt: skip
     cmd = [sys.executable, "-m", "teleop", "sweep", "--mode", "sim", "--delays-ms", ",".join(f"{d:g}" for d in delays),
            "--controller", controllers, "--duration", f"{duration}", "--workers", f"{workers}", "--engine", engine,
            "--out", str(out), *([] if plots else ["--no-plots"])]  # fmt: skip
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     r = subprocess.run(cmd, capture_output=True, text=True)
-    return time.perf_counter() - t0, r
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the sweep and its workers (waited for)
+    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    return wall, cpu, r
 
 
 def rows_by_case(out: Path) -> dict[tuple, dict]:
@@ -79,27 +86,29 @@ def main() -> None:
         "target_wall_s": 60.0,
     }  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
-        wall_s, r = sweep(Path(tmp) / "batched", delays, args.controller, args.duration, args.workers, "auto",
+        wall_s, cpu_s, r = sweep(Path(tmp) / "batched", delays, args.controller, args.duration, args.workers, "auto",
                           not args.no_plots)  # fmt: skip
         rows = rows_by_case(Path(tmp) / "batched") if r.returncode == 0 else {}
         out["batched"] = {
-            "exit_code": r.returncode, "wall_s": round(wall_s, 2), "cases": len(rows),
+            "exit_code": r.returncode, "wall_s": round(wall_s, 2), "cpu_s": round(cpu_s, 1), "cases": len(rows),
             "statuses": dict(Counter(row["status"] for row in rows.values())),
             "engine": json.loads((Path(tmp) / "batched" / "sweep.json").read_text()).get("engine") if rows else None,
             "under_target": wall_s <= out["target_wall_s"],
         }  # fmt: skip
         if r.returncode != 0:
             out["batched"]["stderr"] = r.stderr[-2000:]
-        base_s, rb = sweep(Path(tmp) / "scalar", subset, args.controller, args.duration, args.workers, "scalar", False)
+        base_s, base_cpu_s, rb = sweep(Path(tmp) / "scalar", subset, args.controller, args.duration, args.workers,
+                                       "scalar", False)  # fmt: skip
         base = rows_by_case(Path(tmp) / "scalar") if rb.returncode == 0 else {}
         per_case = base_s / max(len(base), 1)
         diffs = [worst_difference(rows[k], row) for k, row in base.items() if k in rows]
         out["scalar_baseline"] = {
-            "exit_code": rb.returncode, "cases": len(base), "wall_s": round(base_s, 2),
+            "exit_code": rb.returncode, "cases": len(base), "wall_s": round(base_s, 2), "cpu_s": round(base_cpu_s, 1),
             "wall_s_per_case": round(per_case, 3),
             "estimated_wall_s_for_the_grid": round(per_case * out["cases"], 1),
         }  # fmt: skip
         out["speedup"] = round(per_case * out["cases"] / wall_s, 1) if rows else None
+        out["cpu_speedup"] = round(base_cpu_s / max(len(base), 1) * out["cases"] / cpu_s, 1) if rows else None
         out["subset_metrics_equal"] = {
             "compared": len(diffs),
             "worst_relative_difference": max((d for d, _ in diffs), default=None),

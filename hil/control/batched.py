@@ -151,7 +151,6 @@ class PaperMasterBatch:
         ])  # fmt: skip
         self.c_spring = _arr([abs(ti.stiffness_npm / ti.mass_kg) * (ri + 1.0) for ti, ri in zip(t, r, strict=True)])
         self.e_f = _arr([m / ti.mass_kg - 1.0 for m, ti in zip(m_hat, t, strict=True)])
-        self.e_0 = _arr([m * 0.0 / ti.mass_kg for m, ti in zip(m_hat, t, strict=True)])  # f_0 = 0 (no adapter)
         self.e_v = _arr([bh - m * ti.damping_nspm / ti.mass_kg for m, bh, ti in zip(m_hat, b_hat, t, strict=True)])
         self.e_x = _arr([m * ti.stiffness_npm / ti.mass_kg for m, ti in zip(m_hat, t, strict=True)])
         self.neg_m = _arr([-m for m in m_hat])
@@ -173,7 +172,8 @@ class PaperMasterBatch:
         r = self.r
         spring = self.c_spring * np.abs(x)
         k = r * (self.eta1 + self.r1 * np.abs(f_h) / self.M + self.c_v * np.abs(v) + spring)
-        u0 = self.e_f * f_h - self.e_0 + self.e_v * v - self.e_x * x
+        # the scalar law subtracts m f_0 / M here, +0.0 without an adapter: x - 0.0 is x exactly (also -0.0, NaN)
+        u0 = self.e_f * f_h + self.e_v * v - self.e_x * x
         u1 = self.neg_m * k * self.reaching.term(s)
         return BatchCommand(u0 + u1, s, self._zero)
 
