@@ -302,8 +302,10 @@ def lockstep(scenarios: Sequence[Scenario]) -> list[dict[str, Any] | None]:
             u[:n], u[n:] = cm.u_n, cs.u_n
             s_law[k, :n], s_law[k, n:] = cm.s, cs.s
             command = np.minimum(np.maximum(u, plants.neg_limit_n), plants.limit_n)  # hil.runtime.clamp, NaN passes
-            # the safe hold, tracking (weight 1): w u + (1 - w) (-damping v_s)
-            command[n:] = 1.0 * command[n:] + 0.0 * (hold * v[n:])
+            if ideal:  # the safe hold, tracking (weight 1): w u + (1 - w) (-damping v_s)
+                command[n:] = 1.0 * command[n:] + 0.0 * (hold * v[n:])
+            # sampled: that is u itself but for the sign of a zero (v_s is a finite count), which the drive's
+            # integer per mille does not keep
             plants.write(command, ext_mid[k])
             if k % 256 == 255:
                 block = slice(r - 255, r + 1)
