@@ -5,8 +5,8 @@ run, why (an unstable case is a result, not a failure). `run_cases` runs them in
 or in a pool of worker processes and hands each outcome to the caller, in the main process, as
 soon as it is known. `run_units` does the same with units of several cases (a unit runner returns one
 outcome per case): `sim_batch` runs a unit of `teleop.batch_engine.plan` (the batched engine's lockstep
-chunk, or one case in the scalar engine). This module imports only what a worker needs (the engine), so that a worker
-starts in a fraction of a second; the real stations' runner is `teleop.sweep_hil.hil_case`.
+chunk, or one case in the scalar engine). This module imports only what a worker needs (the engines), so
+that a worker starts in a fraction of a second; the real stations' runner is `teleop.sweep_hil.hil_case`.
 """
 
 from __future__ import annotations
