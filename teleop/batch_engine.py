@@ -39,6 +39,7 @@ from teleop.engine import _worlds, compute_metrics, simulate
 from teleop.scenario import Scenario
 
 BATCH_CASES = 128  # cases per lockstep chunk, at most
+MIN_CHUNK = 4  # cases per lockstep chunk, at least when there are as many (a lockstep run of 2 is about the scalar's)
 CHUNK_BYTES = 400e6  # the trace columns of one chunk, at most (long runs take fewer cases per chunk)
 _COLUMNS = 12  # float64 columns kept per step and case
 DIVERGED = "position diverged beyond 1000 m"
@@ -74,7 +75,9 @@ def chunk_cases(sc: Scenario) -> int:
 
 def plan(scenarios: Sequence[Scenario], parts: int = 1) -> list[list[int]]:
     """Indices of `scenarios` in units of work: lockstep chunks of batchable cases with one key (about `parts`
-    chunks or more per group, none larger than `chunk_cases`), and one unit per scalar case."""
+    chunks per group, of MIN_CHUNK cases at least and `chunk_cases` at most, sizes as equal as possible), and
+    one unit per case for the scalar engine (those it does not batch, and a batchable case alone in its group:
+    a lockstep run of one case is slower than the scalar engine's)."""
     groups: dict[tuple[Any, ...], list[int]] = {}
     units: list[list[int]] = []
     for i, sc in enumerate(scenarios):
@@ -83,9 +86,13 @@ def plan(scenarios: Sequence[Scenario], parts: int = 1) -> list[list[int]]:
         else:
             units.append([i])
     for members in groups.values():
-        size = min(chunk_cases(scenarios[members[0]]), max(1, math.ceil(len(members) / max(parts, 1))))
-        units[:0] = [members[j : j + size] for j in range(0, len(members), size)]
-    return units
+        cap = chunk_cases(scenarios[members[0]])
+        size = min(cap, max(MIN_CHUNK, math.ceil(len(members) / max(parts, 1))))
+        count = math.ceil(len(members) / size)
+        if size >= MIN_CHUNK and len(members) < MIN_CHUNK * count:  # below the floor: fewer chunks (<= cap still)
+            count = max(1, len(members) // MIN_CHUNK)
+        units[:0] = [list(c) for c in np.array_split(np.array(members), count)]
+    return [[int(i) for i in u] for u in units]
 
 
 def simulate_many(scenarios: Sequence[Scenario], parts: int = 1) -> list[dict[str, Any]]:
@@ -100,7 +107,7 @@ def simulate_many(scenarios: Sequence[Scenario], parts: int = 1) -> list[dict[st
 
 def run_unit(scenarios: Sequence[Scenario]) -> list[dict[str, Any]]:
     """One unit of `plan`: a lockstep chunk, or a single case in the scalar engine."""
-    if len(scenarios) == 1 and scalar_reason(scenarios[0]) is not None:
+    if len(scenarios) == 1:
         return [simulate(scenarios[0]).metrics]
     results = lockstep(scenarios)
     return [simulate(sc).metrics if m is None else m for sc, m in zip(scenarios, results, strict=True)]

@@ -292,7 +292,7 @@ def _work(
     args: argparse.Namespace, mode: str, todo: list[Case], workers: int
 ) -> tuple[list[list[Case]], Any, dict[str, int]]:
     """The units of work, their unit runner and the engine's split (cases batched, cases scalar)."""
-    from teleop.batch_engine import plan, scalar_reason
+    from teleop.batch_engine import plan
     from teleop.sweep_runners import one_case, sim_batch, sim_case
 
     if mode == "hil":
@@ -305,7 +305,7 @@ def _work(
         return [[c] for c in todo], runner, {"batched": 0, "scalar": len(todo)}
     # lockstep chunks: about 4 per worker and group at least (a Ctrl-C keeps the chunks done), the scalar cases alone
     units = [[todo[i] for i in u] for u in plan([c.scenario for c in todo], parts=4 * workers)]
-    scalar = sum(scalar_reason(c.scenario) is not None for c in todo)
+    scalar = sum(len(u) == 1 for u in units)  # a unit of one case runs in the scalar engine
     return units, sim_batch, {"batched": len(todo) - scalar, "scalar": scalar}
 
 

@@ -21,7 +21,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
-from teleop.batch_engine import lockstep, scalar_reason
+from teleop.batch_engine import lockstep
 from teleop.child import die_with_parent
 from teleop.engine import simulate
 from teleop.rundir import write_json
@@ -54,7 +54,7 @@ def sim_batch(cases: list[Case], cases_dir: Path) -> list[Outcome]:
     """A unit of `teleop.batch_engine.plan` in the offline engine: a lockstep chunk of the batched engine (a case
     it hands back, whose trace went non-finite or out of the drive's range, reruns in the scalar engine), or one
     case in the scalar engine. Writes each case's metrics.json and scenario.json, as `sim_case`."""
-    if len(cases) == 1 and scalar_reason(cases[0].scenario) is not None:
+    if len(cases) == 1:
         return [sim_case(cases[0], cases_dir / cases[0].case_id)]
     try:
         results = lockstep([c.scenario for c in cases])

@@ -116,9 +116,16 @@ def test_what_is_not_batched_runs_in_the_scalar_engine(monkeypatch):
         return real(sc, *args, **kwargs)
 
     monkeypatch.setattr(batch_engine, "simulate", counting)
-    metrics = simulate_many([base, fallback[1]])
-    assert calls == [fallback[1]]  # the batched case did not go through the scalar engine
+    metrics = simulate_many([base, fallback[1], base.replace(delay_ms=50.0)])
+    assert calls == [fallback[1]]  # the batched cases did not go through the scalar engine
     assert_same_metrics(metrics[1], real(fallback[1]).metrics, "wall")
+    calls.clear()
+    simulate_many([base])  # alone in its group: the scalar engine is faster than a lockstep run of one
+    assert calls == [base]
+    many = [base.replace(delay_ms=float(d)) for d in range(300)]
+    assert [len(u) for u in plan(many[:9], parts=8)] == [5, 4]
+    assert [len(u) for u in plan(many, parts=8)] == [38] * 4 + [37] * 4
+    assert [len(u) for u in plan(many, parts=1)] == [100] * 3  # at most BATCH_CASES
 
 
 def test_a_scheme_without_a_batched_step_falls_back(monkeypatch):
