@@ -3,7 +3,10 @@ for every built-in scheme, and the scalar engine for what it does not batch."""
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
 
 import pytest
 
@@ -134,3 +137,24 @@ def test_a_scheme_without_a_batched_step_falls_back(monkeypatch):
     assert "no batched step" in scalar_reason(sc)
     (metrics,) = simulate_many([sc])
     assert_same_metrics(metrics, simulate(sc).metrics, "wave, scalar")
+
+
+def test_the_sweep_runs_the_batched_engine_and_gives_the_scalar_results(tmp_path):
+    def sweep(out, *extra):
+        r = subprocess.run(
+            [sys.executable, "-m", "teleop", "sweep", "--delays-ms", "0,100,200,500", "--controller", "pp,wave",
+             "--duration", "1.5", "--settle", "0.2", "--no-plots", "--out", str(tmp_path / out), *extra],
+            capture_output=True, text=True, timeout=180,
+        )  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        spec = json.loads((tmp_path / out / "sweep.json").read_text())
+        rows = json.loads((tmp_path / out / "results.json").read_text())["rows"]
+        return r.stderr, spec["engine"], [{k: v for k, v in row.items() if k != "code_version"} for row in rows]
+
+    err, engine, batched_rows = sweep("auto")
+    assert engine == {"batched": 8, "scalar": 0} and "engine: 8 cases batched, 0 scalar" in err
+    _, engine, scalar_rows = sweep("scalar", "--engine", "scalar")
+    assert engine == {"batched": 0, "scalar": 8}
+    assert [r["case_id"] for r in batched_rows] == [r["case_id"] for r in scalar_rows]
+    for b, s in zip(batched_rows, scalar_rows, strict=True):
+        assert_same_metrics(b, s, b["case_id"])
