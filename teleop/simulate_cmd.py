@@ -2,7 +2,8 @@
 
 Precedence: built-in defaults < `--config FILE` (TOML, every field of `teleop.scenario.Scenario`) <
 the command-line flags given. `--paper` selects the paper's setup: idealised timing (fine step,
-exact sensors, no actuation delay) and the fast terminal reaching laws of eqs. (25) and (26).
+exact sensors, no actuation delay, so the discrete laws predict nothing) and the fast terminal reaching
+laws of eqs. (25) and (26).
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ if TYPE_CHECKING:
 
 PAPER_PRESET = {
     "paper": True, "controllers.paper.master.reaching.fast": True, "controllers.paper.slave.reaching.fast": True,
-}  # fmt: skip
+    "controllers.paper.master.discrete.delay_periods": 0, "controllers.paper.slave.discrete.delay_periods": 0,
+}  # fmt: skip  # the force acts at once: nothing in flight to predict
 MAX_OFFLINE_PERIODS = 2_000_000  # the engine keeps about 1 KB per control period: 2 GB
 
 

@@ -13,6 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from hil.control.force_reflection import ForceReflectionMaster
+from hil.control.paper_discrete_master import DiscreteMasterController
+from hil.control.paper_discrete_slave import DiscreteSlaveController
 from hil.control.paper_master import MasterController, MasterControllerParams
 from hil.control.paper_slave import SlaveController, SlaveControllerParams
 from hil.control.pd import PDGains
@@ -72,12 +74,25 @@ class WaveSchemeParams:
     slave_pd: PDGains = field(default_factory=default_slave_pd)
 
 
+def paper_master(p: PaperParams, dt_s: float) -> MasterController:
+    """The paper's master law of `p.master.law`, stepped every dt_s (s)."""
+    law = DiscreteMasterController if p.master.law == "discrete" else MasterController
+    return law(p.master, dt_s)
+
+
+def paper_slave(p: PaperParams, dt_s: float) -> SlaveController:
+    """The paper's slave law of `p.slave.law`, stepped every dt_s (s)."""
+    if p.slave.law == "discrete":
+        return DiscreteSlaveController(p.slave, dt_s)
+    return SlaveController(p.slave)
+
+
 PAPER = Scheme(
     name="paper",
     description="the paper's sliding mode impedance master and terminal sliding mode slave",
     params=PaperParams,
-    make_master=lambda p, dt: MasterController(p.master, dt),
-    make_slave=lambda p, dt: SlaveController(p.slave),
+    make_master=paper_master,
+    make_slave=paper_slave,
     environment_model=lambda p: p.master.target,
     adapts=lambda p: p.master.adaptation.enabled,
 )

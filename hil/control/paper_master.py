@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from hil.control.discrete_params import DiscreteMasterParams, check_law
 from hil.control.scheme import SLAVE_AT_REST, Command, ImpedanceModel, MasterInput, SlaveSample
 from hil.control.sliding import Bounds, ReachingLaw
 from hil.control.target_adaptation import Target, TargetAdaptationParams, TargetAdapter
@@ -31,7 +32,8 @@ from hil.plant.world import Impedance
 class MasterControllerParams:
     """mass_bounds (kg) and damping_bounds (N s/m) of the device; target impedance (the environment's);
     eta1 > 0 (m/s^2) the reaching margin; reaching: boundary layer and fast reaching law; adaptation: the
-    target following the slave's environment estimate (off by default)."""
+    target following the slave's environment estimate (off by default); law: "discrete" (the design for
+    the sampled loop, `hil.control.paper_discrete_master`, with `discrete`) or "sampled" (this module's)."""
 
     mass_bounds: Bounds = field(default_factory=lambda: Bounds(0.1, 0.9))
     damping_bounds: Bounds = field(default_factory=lambda: Bounds(0.1, 1.1))
@@ -39,8 +41,12 @@ class MasterControllerParams:
     eta1: float = 2.0
     reaching: ReachingLaw = field(default_factory=lambda: ReachingLaw(epsilon=1.0))
     adaptation: TargetAdaptationParams = field(default_factory=TargetAdaptationParams)
+    law: str = "discrete"
+    discrete: DiscreteMasterParams = field(default_factory=DiscreteMasterParams)
 
     def __post_init__(self) -> None:
+        check_law("law", self.law)
+        self.discrete.check("discrete")
         self.mass_bounds.check("mass_bounds", positive=True)
         self.damping_bounds.check("damping_bounds")
         if not self.eta1 > 0:

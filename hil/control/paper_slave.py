@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from hil.control.discrete_params import DiscreteSlaveParams, check_law
 from hil.control.scheme import Command, ImpedanceModel, SlaveInput
 from hil.control.sliding import Bounds, ReachingLaw
 from hil.plant.world import Impedance
@@ -23,7 +24,9 @@ from hil.plant.world import Impedance
 @dataclass(frozen=True)
 class SlaveControllerParams:
     """mass_bounds (kg), damping_bounds (N s/m) of the robot; target: the impedance the master renders
-    (used for the acceleration estimate of eq. 22); beta > 0, 1 < gamma < 2; eta2 > 0; reaching law."""
+    (used for the acceleration estimate of eq. 22); beta > 0, 1 < gamma < 2; eta2 > 0; reaching law; law:
+    "discrete" (the design for the sampled loop, `hil.control.paper_discrete_slave`, with `discrete`) or
+    "sampled" (this module's)."""
 
     mass_bounds: Bounds = field(default_factory=lambda: Bounds(5.0, 5.0))
     damping_bounds: Bounds = field(default_factory=lambda: Bounds(1.0, 3.0))
@@ -32,8 +35,12 @@ class SlaveControllerParams:
     gamma: float = 1.5
     eta2: float = 2.0
     reaching: ReachingLaw = field(default_factory=lambda: ReachingLaw(epsilon=0.2))
+    law: str = "discrete"
+    discrete: DiscreteSlaveParams = field(default_factory=DiscreteSlaveParams)
 
     def __post_init__(self) -> None:
+        check_law("law", self.law)
+        self.discrete.check("discrete")
         self.mass_bounds.check("mass_bounds", positive=True)
         self.damping_bounds.check("damping_bounds")
         if not self.beta > 0:
