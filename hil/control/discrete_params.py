@@ -49,7 +49,7 @@ class DiscreteMasterParams:
 
     delay_periods: int = 1
     contraction: float = 0.0
-    margin: float = 0.8
+    margin: float = 0.5
     integral: float = 0.1
 
     def check(self, prefix: str) -> None:

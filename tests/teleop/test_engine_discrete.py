@@ -1,0 +1,74 @@
+"""The discrete design of the paper's laws on the offline engine (docs/controllers.md): it beats the plain
+sampled law at 1 kHz, meets the issue's targets on the pulse, renders the target impedance to the hand,
+and stays stable for random true plants inside the controllers' bounds."""
+
+import random
+
+import numpy as np
+import pytest
+
+from hil.config import with_overrides
+from hil.plant.operator import make_profile
+from hil.plant.world import Impedance, MassSpringDamper
+from teleop.engine import simulate
+from teleop.scenario import Scenario
+
+SAMPLED = {"controllers.paper.master.law": "sampled", "controllers.paper.slave.law": "sampled"}
+SHORT = 9.0  # s: two pulse edges (4 s and 8 s) after the warmup
+
+
+def ideal_position(sc: Scenario, t: np.ndarray) -> np.ndarray:
+    """x_m (m) of the target impedance closed with the hand, (M_e + M_h) a + (B_e + B_h) v + (K_e + K_h) x =
+    f_h*(t), on a 0.1 ms step."""
+    h, e = sc.hand, sc.params.master.target
+    body = MassSpringDamper(h.mass_kg + e.mass_kg, h.damping_nspm + e.damping_nspm, h.stiffness_npm + e.stiffness_npm)
+    profile, step = make_profile(sc.operator), 1e-4
+    n = int(round(t[-1] / step)) + 1
+    xs = np.zeros(n + 1)
+    for i in range(n):
+        body.advance(profile.force_n((i + 0.5) * step), step)
+        xs[i + 1] = body.position_m
+    return np.interp(t, np.arange(n + 1) * step, xs)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    sc = Scenario(delay_ms=200.0, duration_s=SHORT)
+    return {"discrete": simulate(sc), "sampled": simulate(with_overrides(sc, SAMPLED))}
+
+
+def test_discrete_beats_sampled_at_1khz_and_meets_the_targets(runs):
+    d, s = runs["discrete"].metrics, runs["sampled"].metrics
+    assert d["stable"] and s["stable"]
+    assert d["position_error_rms_m"] <= 0.2e-3 and d["force_error_rms_n"] <= 0.08
+    # the sampled law's own figures (0.80 mm, 0.136 N over 20 s): at least 4x and 1.5x better
+    assert d["position_error_rms_m"] < s["position_error_rms_m"] / 4
+    assert d["force_error_rms_n"] < s["force_error_rms_n"] / 1.5
+
+
+def test_master_renders_the_target_impedance_to_the_hand(runs):
+    errors = {}
+    for law, r in runs.items():
+        t = r.trace["t"]
+        w = t >= 1.2
+        errors[law] = float(np.sqrt(np.mean((r.trace["x_m"] - ideal_position(r.scenario, t))[w] ** 2)))
+    assert errors["discrete"] <= 0.1e-3
+    assert errors["discrete"] < errors["sampled"] / 2
+
+
+def random_plants(count: int, seed: int, base: Scenario) -> list[Scenario]:
+    p, rng, out = base.params, random.Random(seed), []
+    for _ in range(count):
+        mb, bb, sb, sd = p.master.mass_bounds, p.master.damping_bounds, p.slave.mass_bounds, p.slave.damping_bounds
+        device = Impedance(rng.uniform(mb.min, mb.max), rng.uniform(bb.min, bb.max))
+        robot = Impedance(rng.uniform(sb.min, sb.max), rng.uniform(sd.min, sd.max))
+        out.append(base.replace(master_device=device, slave_robot=robot))
+    return out
+
+
+def test_stable_for_random_true_plants_inside_the_bounds():
+    """6 plants here, 4.5 s each (a pulse edge after the warmup); bench/discrete_robustness.py runs 50."""
+    for sc in random_plants(6, 15, Scenario(delay_ms=200.0, duration_s=4.5)):
+        m = simulate(sc).metrics
+        assert m["stable"], (sc.master_device, sc.slave_robot, m.get("unstable_reason"))
+        assert m["position_error_rms_m"] < 0.5e-3
