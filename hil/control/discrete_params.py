@@ -68,13 +68,15 @@ class DiscreteSlaveParams:
     """delay_periods: actuation delay (control periods) bridged by prediction (1: CST; 0: force at once);
     bandwidth: omega dt, the largest position gain of the layer as (bandwidth / dt)^2 (1/s^2);
     velocity_gain: the largest velocity gain of the layer as velocity_gain / dt (1/s);
-    acceleration_lead: periods by which the delayed master's acceleration (eq. 22) is extrapolated from its
-    last two samples (the torque acts over the period after the next, where the force sensor reads it)."""
+    acceleration_lead: the delayed master's acceleration (eq. 22) is extrapolated from its last two samples
+    by this fraction of the delay_periods + 1 periods after which the force sensor reads the torque computed
+    now (0.5: half-way, the best measured at 1 kHz and in the paper's timing; 1 amplifies the reference's
+    ripple)."""
 
     delay_periods: int = 1
     bandwidth: float = 0.1
     velocity_gain: float = 0.1
-    acceleration_lead: float = 1.0
+    acceleration_lead: float = 0.5
 
     def check(self, prefix: str) -> None:
         if self.delay_periods not in (0, 1):
@@ -83,5 +85,5 @@ class DiscreteSlaveParams:
             raise ValueError(f"{prefix}.bandwidth: must be in (0, 1], got {self.bandwidth}")
         if not 0.0 < self.velocity_gain <= 2.0:
             raise ValueError(f"{prefix}.velocity_gain: must be in (0, 2], got {self.velocity_gain}")
-        if not 0.0 <= self.acceleration_lead <= 2.0:
-            raise ValueError(f"{prefix}.acceleration_lead: must be in [0, 2], got {self.acceleration_lead}")
+        if not 0.0 <= self.acceleration_lead <= 1.0:
+            raise ValueError(f"{prefix}.acceleration_lead: must be in [0, 1], got {self.acceleration_lead}")

@@ -83,9 +83,10 @@ def test_uncertain_true_parameters_inside_the_papers_ranges(nominal):
 
 
 def test_sampled_fast_reaching_with_thin_boundary_layers_chatters(nominal):
-    """The regression the defaults guard against: eqs. (25)/(26) with the paper's gains and thin boundary
-    layers, sampled at 1 kHz with one period of actuation delay, chatter (bounded only by the drives'
-    torque limits) and lose transparency."""
+    """The regression the defaults guard against: the plain sampled law (`law = "sampled"`) with eqs. (25)/(26),
+    the paper's gains and thin boundary layers, sampled at 1 kHz with one period of actuation delay, chatters
+    (bounded only by the drives' torque limits) and loses transparency. (The discrete law derives its layers
+    from the period: `epsilon` is not one of its parameters.)"""
     ref = nominal[200.0].metrics
     m = simulate(
         with_overrides(
@@ -95,6 +96,8 @@ def test_sampled_fast_reaching_with_thin_boundary_layers_chatters(nominal):
                 "controllers.paper.slave.reaching.fast": True,
                 "controllers.paper.master.reaching.epsilon": 0.05,
                 "controllers.paper.slave.reaching.epsilon": 0.05,
+                "controllers.paper.master.law": "sampled",
+                "controllers.paper.slave.law": "sampled",
             },
         )
     ).metrics
