@@ -44,11 +44,13 @@ class DiscreteMasterController(MasterController):
         """s^ (m/s): s once the reaching force in flight has acted on the nominal plant."""
         return s + self.dt_s * self._flying_n / self.m_hat
 
-    def reaching_force(self, s_hat: float, k: float) -> float:
-        """u_1 (N) of the discrete reaching law on the predicted s^ (m/s) with gain K_cm = k (m/s^2)."""
+    def reaching_force(self, s_hat: float, k: float, step_s: float | None = None) -> float:
+        """u_1 (N) of the discrete reaching law on the predicted s^ (m/s) with gain K_cm = k (m/s^2); step_s (s):
+        the step actually seen, when longer than the period (an overrun: the layer widens with it)."""
         law = self.params.reaching
         bound = k * (1.0 + abs(law.term(s_hat) - law.switch(s_hat))) if law.fast else k
-        linear = (self.contraction * s_hat + self.integral * (self._sum_s + s_hat)) / self.dt_s
+        h = self.dt_s if step_s is None or step_s < self.dt_s else step_s
+        linear = (self.contraction * s_hat + self.integral * (self._sum_s + s_hat)) / h
         if abs(linear) < bound:  # inside the layer: integrate (outside, the integral is held)
             self._sum_s += s_hat
             return -self.m_hat * linear
@@ -64,7 +66,7 @@ class DiscreteMasterController(MasterController):
         k = self.gain(x, v, f_h)
         u0 = self.equivalent(x, v, f_h)
         s_hat = self.predicted(s)
-        u1 = self.reaching_force(s_hat, k)
+        u1 = self.reaching_force(s_hat, k, dt_s)
         if self._in_flight.maxlen:
             if len(self._in_flight) == self._in_flight.maxlen:
                 self._flying_n -= self._in_flight[0]

@@ -22,7 +22,7 @@ import math
 from collections import deque
 
 from hil.control.paper_slave import SlaveController, SlaveControllerParams, SlaveTerms
-from hil.control.scheme import ImpedanceModel
+from hil.control.scheme import Command, ImpedanceModel, SlaveInput
 
 
 class DiscreteSlaveController(SlaveController):
@@ -41,16 +41,25 @@ class DiscreteSlaveController(SlaveController):
         self._a_m_prev: float | None = None
         self._acc_lead = d.acceleration_lead * (d.delay_periods + 1)
 
-    def boundary_layer(self, k: float, de: float) -> float:
-        """eps (m) for the gain K_cs = k (m/s^2) and the error rate de (m/s)."""
+    def step(self, inp: SlaveInput) -> Command:
+        """One control period (the law of `hil.control.scheme.SlaveLaw`)."""
+        m = inp.master
+        c = self.terms(inp.x_s, inp.dx_s, inp.f_e, m.x_m, m.dx_m, m.f_h, master_target=m.target, dt_s=inp.dt_s)
+        return Command(c.u_n, c.s)
+
+    def boundary_layer(self, k: float, de: float, step_s: float | None = None) -> float:
+        """eps (m) for the gain K_cs = k (m/s^2) and the error rate de (m/s); step_s (s): the step actually seen,
+        when longer than the period (an overrun: the layer widens with it)."""
         p = self.params
-        return k * max(self._eps_position, self._eps_velocity * abs(de) ** (p.gamma - 1.0))
+        n = 1.0 if step_s is None or step_s <= self.dt_s else step_s / self.dt_s
+        return k * max(n * n * self._eps_position, n * self._eps_velocity * abs(de) ** (p.gamma - 1.0))
 
     def terms(
         self, x_s: float, v_s: float, f_e: float, x_m: float, v_m: float, f_h: float, *,
-        master_target: ImpedanceModel | None = None,
+        master_target: ImpedanceModel | None = None, dt_s: float | None = None,
     ) -> SlaveTerms:
-        """One control period: local x_s (m), v_s (m/s), f_e (N), the delayed master's x_m, v_m, f_h."""
+        """One control period: local x_s (m), v_s (m/s), f_e (N), the delayed master's x_m, v_m, f_h; dt_s (s) the
+        time since the previous step (None: the period)."""
         p = self.params
         a_m = self.master_acceleration(x_m, v_m, f_h, master_target)
         h = self._lead_s
@@ -68,7 +77,7 @@ class DiscreteSlaveController(SlaveController):
         s = self.sliding_variable(e, de)
         u0 = self.m_hat * (self._c * math.copysign(abs(de) ** (2.0 - p.gamma), de) + a_m) + self.b_hat * v_s + f_e
         k = self.gain(a_m, v_s, de)
-        eps = self.boundary_layer(k, de)
+        eps = self.boundary_layer(k, de, dt_s)
         w = s / eps
         w = 1.0 if w >= 1.0 else -1.0 if w <= -1.0 else w
         if p.reaching.fast:

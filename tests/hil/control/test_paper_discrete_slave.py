@@ -50,3 +50,9 @@ def test_the_acceleration_is_extrapolated_from_its_last_two_samples():
     lead = c.terms(0.0, 0.0, 0.0, 0.0, 0.0, 2.0)  # a_m = 2: extrapolated to 3
     plain = controller(delay_periods=0, acceleration_lead=0.0).terms(0.0, 0.0, 0.0, 0.0, 0.0, 2.0)
     assert lead.u0_n - plain.u0_n == pytest.approx(c.m_hat * 1.0)
+
+
+def test_the_layer_widens_with_an_overrun():
+    c = controller()
+    assert c.boundary_layer(2.0, 0.0, 3 * DT) == pytest.approx(9 * c.boundary_layer(2.0, 0.0))
+    assert c.boundary_layer(2.0, 0.0, 0.5 * DT) == pytest.approx(c.boundary_layer(2.0, 0.0))
