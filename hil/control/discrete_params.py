@@ -68,10 +68,9 @@ class DiscreteSlaveParams:
     """delay_periods: actuation delay (control periods) bridged by prediction (1: CST; 0: force at once);
     bandwidth: omega dt, the largest position gain of the layer as (bandwidth / dt)^2 (1/s^2);
     velocity_gain: the largest velocity gain of the layer as velocity_gain / dt (1/s);
-    acceleration_lead: the delayed master's acceleration (eq. 22) is extrapolated from its last two samples
-    by this fraction of the delay_periods + 1 periods after which the force sensor reads the torque computed
-    now (0.5: half-way, the best measured at 1 kHz and in the paper's timing; 1 amplifies the reference's
-    ripple)."""
+    acceleration_lead: periods (0-1) by which the delayed master's acceleration (eq. 22) is extrapolated
+    from its last two samples, past the instant the law is evaluated at (0.5: the middle of the period over
+    which the torque is held, the best measured in the sampled loop and in the paper's timing)."""
 
     delay_periods: int = 1
     bandwidth: float = 0.1

@@ -6,8 +6,8 @@ two changes for a loop sampled every dt with `delay_periods` of actuation delay
 - prediction: the law is evaluated at the instant its torque starts to act, delay_periods dt ahead: the
   delayed master sample moved on with its acceleration estimate (eq. 22), the slave's own state with the
   torque in flight on the nominal plant, M_hat a = u - f_e - B_hat v; the master's acceleration is
-  extrapolated from its last two samples by acceleration_lead (delay_periods + 1) periods (the force
-  sensor reads the torque computed now delay_periods + 1 periods later);
+  extrapolated from its last two samples by acceleration_lead (half a period: to the middle of the
+  period over which the torque is held);
 - boundary layer from the sampling period: inside the layer the law is a nonlinear PD on the tracking
   error, ddot e = -(K_cs / eps) (e + beta |de|^gamma sign(de)) - ..., whose position gain K_cs / eps and
   velocity gain K_cs beta gamma |de|^(gamma-1) / eps a sampled loop tolerates only up to about
@@ -39,7 +39,7 @@ class DiscreteSlaveController(SlaveController):
         self._eps_velocity = params.beta * params.gamma * dt_s / d.velocity_gain
         self._in_flight: deque[float] = deque(maxlen=d.delay_periods)
         self._a_m_prev: float | None = None
-        self._acc_lead = d.acceleration_lead * (d.delay_periods + 1)
+        self._acc_lead = d.acceleration_lead
 
     def step(self, inp: SlaveInput) -> Command:
         """One control period (the law of `hil.control.scheme.SlaveLaw`)."""

@@ -45,7 +45,7 @@ def test_prediction_moves_both_sides_by_a_period():
 
 
 def test_the_acceleration_is_extrapolated_from_its_last_two_samples():
-    c = controller(delay_periods=0, acceleration_lead=1.0)  # the whole period until the sensor reads it
+    c = controller(delay_periods=0, acceleration_lead=1.0)  # a whole period ahead
     c.terms(0.0, 0.0, 0.0, 0.0, 0.0, 1.0)  # a_m = 1 m/s^2 (target mass 1 kg)
     lead = c.terms(0.0, 0.0, 0.0, 0.0, 0.0, 2.0)  # a_m = 2: extrapolated to 3
     plain = controller(delay_periods=0, acceleration_lead=0.0).terms(0.0, 0.0, 0.0, 0.0, 0.0, 2.0)
