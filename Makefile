@@ -10,7 +10,8 @@ FAST_TESTS := tests/hil/control tests/hil/plant tests/hil/device tests/hil/analy
 	tests/hil/net/test_wire.py tests/hil/runtime/test_delay_line.py tests/hil/runtime/test_master.py \
 	tests/hil/runtime/test_slave.py tests/hil/runtime/test_safe_hold.py tests/hil/can402/test_can402_sdo.py \
 	tests/hil/can402/test_can402_sync.py tests/teleop/test_engine.py tests/teleop/test_engine_regression.py \
-	tests/teleop/test_engine_outage.py tests/teleop/test_scenario.py tests/teleop/test_sweep_grid.py
+	tests/teleop/test_engine_outage.py tests/teleop/test_engine_discrete.py tests/teleop/test_scenario.py \
+	tests/teleop/test_sweep_grid.py
 
 .PHONY: demo test test-fast lint bench clean
 

@@ -5,11 +5,13 @@ Same sliding variable (eq. 13), equivalent control (eq. 14) and gain K_cm (eq. 1
 delay (`hil.control.discrete_params`):
 - prediction: the reaching force already in flight moves s by dt u_1 / M_hat per period on the nominal
   plant, so the law acts on s^ = s + (dt / M_hat) sum(u_1 in flight), the s its torque will meet;
-- discrete reaching law: u_1 = -M_hat sign(s^) min(K_cm w(s^), lambda |s^| / dt), with w the paper's
-  bracket (1, or eq. 25's fast terms added). Outside the layer eps = K_cm dt / lambda this is the paper's
-  law (the same force, so the reaching condition of eq. 31 holds as in continuous time); inside it
-  removes the fraction lambda of s^ per period, with lambda from the mass bounds so that every true
-  mass inside them keeps the sampled loop stable.
+- discrete reaching law: u_1 = -M_hat sign(l) min(K_cm w(s^), |l| / dt), l = lambda s^ + mu sum(s^), with w
+  the paper's bracket (1, or eq. 25's fast terms added) and the sum over the periods inside the layer.
+  Outside the layer (about eps = K_cm dt / lambda) this is the paper's force, so the reaching condition of
+  eq. (31) holds as in continuous time; inside it removes the fraction lambda of s^ per period, with
+  lambda from the mass bounds so that every true mass inside them keeps the sampled loop stable, and the
+  sum (mu = `integral` lambda) takes out the steady s the mass mismatch would leave in the layer. The
+  layer replaces eq. (24): `reaching.epsilon` and `reaching.boundary_layer` are not used.
 """
 
 from __future__ import annotations

@@ -13,7 +13,8 @@ two changes for a loop sampled every dt with `delay_periods` of actuation delay
   velocity gain K_cs beta gamma |de|^(gamma-1) / eps a sampled loop tolerates only up to about
   (bandwidth / dt)^2 and velocity_gain / dt. The layer is the thinnest that keeps both:
       eps = K_cs max(dt^2 / bandwidth^2, beta gamma |de|^(gamma-1) dt / velocity_gain).
-  Outside it the force is the paper's (the reaching condition holds as in continuous time).
+  Outside it the force is the paper's (the reaching condition holds as in continuous time). The layer
+  replaces eq. (24): `reaching.epsilon` and `reaching.boundary_layer` are not used.
 """
 
 from __future__ import annotations
