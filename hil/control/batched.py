@@ -11,7 +11,7 @@ case's batched trace is the scalar engine's, bit for bit on this machine.
 
 Only the laws' constant-period form is batched: every step takes the control period (no overruns, as in
 the engine), and neither the paper's target adaptation nor a master target sent to the slave (`supports`
-is False with adaptation on). A law that raises on a non-finite command (the paper's) returns it instead:
+is False with adaptation on); of the paper's laws, the sampled ones (`law = "sampled"`). A law that raises on a non-finite command (the paper's) returns it instead:
 the runner hands every case whose trace goes non-finite to the scalar engine.
 
 Schemes register a `BatchedScheme` under their name in `BATCHED` (`register`); `get(name)` is None for a
@@ -310,7 +310,8 @@ class WaveSlaveBatch:
 
 
 def _paper_supported(params: Any) -> bool:
-    return not params.master.adaptation.enabled
+    """The paper's sampled laws without target adaptation (its discrete laws are not batched)."""
+    return params.master.law == "sampled" and params.slave.law == "sampled" and not params.master.adaptation.enabled
 
 
 register(BatchedScheme("paper", PaperMasterBatch, PaperSlaveBatch, _paper_supported))

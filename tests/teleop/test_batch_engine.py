@@ -3,6 +3,7 @@ for every built-in scheme, and the scalar engine for what it does not batch."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -22,6 +23,8 @@ from teleop.scenario import Scenario
 from teleop.sweep_results import flatten
 
 REL = 1e-9
+# the paper's sampled laws (its discrete laws, the default, are not batched: they run in the scalar engine)
+SAMPLED = SchemeParams.from_table({"paper": {"master": {"law": "sampled"}, "slave": {"law": "sampled"}}}, "controllers")
 
 
 def assert_same_metrics(batch: dict, scalar: dict, what: str) -> None:
@@ -42,7 +45,7 @@ def grid(controller: str, paper: bool = False) -> list[Scenario]:
     """A few delays, with an unstable case for pp and pf (1 s one way), short runs."""
     duration = 1.0 if paper else 3.0  # the paper's timing: ten times the steps
     return [
-        Scenario(controller=controller, delay_ms=d, duration_s=duration, warmup_s=0.3, paper=paper)
+        Scenario(controller=controller, controllers=SAMPLED, delay_ms=d, duration_s=duration, warmup_s=0.3, paper=paper)
         for d in (0.0, 10.0, 200.0, 1000.0 if not paper else 500.0)
     ]
 
@@ -72,14 +75,16 @@ def test_the_papers_timing_too(controller):
 
 
 def test_per_case_parameters_plants_profiles_noise_and_a_diverging_case():
-    base = Scenario(controller="paper", duration_s=2.0, warmup_s=0.3, delay_ms=50.0)
+    base = Scenario(controller="paper", controllers=SAMPLED, duration_s=2.0, warmup_s=0.3, delay_ms=50.0)
     slave = base.params.slave
     scenarios = [
         base,
         base.replace(force_noise_std_n=0.05, seed=3),
         base.replace(operator={"kind": "sine", "amplitude_n": 5.0, "frequency_hz": 1.0}),
         base.replace(hand=Impedance(0.5, 2.0, 10.0), delay_ms=120.0),
-        base.replace(controllers=SchemeParams({"paper": PaperParams(slave=type(slave)(beta=5.0, gamma=1.3))})),
+        base.replace(controllers=SchemeParams({"paper": PaperParams(
+            master=base.params.master, slave=dataclasses.replace(slave, beta=5.0, gamma=1.3)
+        )})),
     ]
     for sc, metrics in zip(scenarios, lockstep(scenarios), strict=True):
         assert metrics is not None
@@ -87,10 +92,11 @@ def test_per_case_parameters_plants_profiles_noise_and_a_diverging_case():
     # the paper's design with a 50 ms step diverges: the run stops where the scalar engine's does
     fast = {"reaching": {"fast": True}}
     diverging = [
-        Scenario(paper=True, paper_step_s=step, delay_ms=200.0, duration_s=2.0, warmup_s=0.3)
+        Scenario(controllers=SAMPLED, paper=True, paper_step_s=step, delay_ms=200.0, duration_s=2.0, warmup_s=0.3)
         for step in (0.05, 0.04)
     ]
-    diverging.append(diverging[0].replace(controllers=SchemeParams.from_table({"paper": {"master": fast}}, "c")))
+    sampled_fast = {"paper": {"master": {"law": "sampled", **fast}, "slave": {"law": "sampled"}}}
+    diverging.append(diverging[0].replace(controllers=SchemeParams.from_table(sampled_fast, "c")))
     for sc in diverging:
         (metrics,) = simulate_many([sc])
         assert_same_metrics(metrics, simulate(sc).metrics, f"diverging {sc.paper_step_s}")
@@ -99,9 +105,10 @@ def test_per_case_parameters_plants_profiles_noise_and_a_diverging_case():
 
 def test_what_is_not_batched_runs_in_the_scalar_engine(monkeypatch):
     adapting = PaperParams(master=PaperParams().master.__class__(adaptation=TargetAdaptationParams(enabled=True)))
-    base = Scenario(duration_s=1.0, warmup_s=0.2)
+    base = Scenario(controllers=SAMPLED, duration_s=1.0, warmup_s=0.2)
     fallback = [
         base.replace(controllers=SchemeParams({"paper": adapting})),
+        base.replace(controllers=SchemeParams({})),  # the paper's discrete laws (the default)
         base.replace(wall_m=0.05),
         base.replace(estimator=base.estimator.__class__(enabled=True)),
     ]
@@ -110,7 +117,7 @@ def test_what_is_not_batched_runs_in_the_scalar_engine(monkeypatch):
     assert set(batched.BATCHED) >= {"paper", "pp", "pf", "wave"}
     assert set(batched.BATCHED) <= set(registry.names())
     units = plan([base, *fallback, base.replace(delay_ms=100.0)], parts=1)
-    assert sorted(map(sorted, units)) == [[0, 4], [1], [2], [3]]
+    assert sorted(map(sorted, units)) == [[0, 5], [1], [2], [3], [4]]
     calls = []
     real = batch_engine.simulate
 
@@ -119,9 +126,9 @@ def test_what_is_not_batched_runs_in_the_scalar_engine(monkeypatch):
         return real(sc, *args, **kwargs)
 
     monkeypatch.setattr(batch_engine, "simulate", counting)
-    metrics = simulate_many([base, fallback[1], base.replace(delay_ms=50.0)])
-    assert calls == [fallback[1]]  # the batched cases did not go through the scalar engine
-    assert_same_metrics(metrics[1], real(fallback[1]).metrics, "wall")
+    metrics = simulate_many([base, fallback[2], base.replace(delay_ms=50.0)])
+    assert calls == [fallback[2]]  # the batched cases did not go through the scalar engine
+    assert_same_metrics(metrics[1], real(fallback[2]).metrics, "wall")
     calls.clear()
     simulate_many([base])  # alone in its group: the scalar engine is faster than a lockstep run of one
     assert calls == [base]
