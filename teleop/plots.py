@@ -174,3 +174,67 @@ def _sort_key(value: object) -> tuple:
     if isinstance(value, int | float):
         return (0, float(value), "")
     return (2 if value is not None else 3, 0.0, str(value))
+
+
+def draws_spread(rows: list[dict], group_names: list[str], out_dir: Path, title: str) -> Path:
+    """Write draws_spread.png from the rows of a sweep with --draws: position error rms (top) and force error
+    rms (bottom) over the draws, at each delay (categorical axis), one box and strip of points per combination
+    of the `group_names` values (side by side, each its colour). Stable draws are the points (and the box);
+    each unstable draw is a red x at the top of the panel, at its delay; failed or not run draws are not
+    drawn (the legend counts them). The points' collections have gid "stable|<group>", the unstable ones
+    "unstable|<group>" (the checks find them by it)."""
+    delays = sorted({r["delay_ms"] for r in rows})
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r.get(n) for n in group_names), []).append(r)
+    width = 0.8 / max(1, len(groups))
+    fig, axes = plt.subplots(2, 1, figsize=(max(8.0, 1.2 * len(delays) * max(1, len(groups)) + 2), 7), sharex=True)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, (key, label, _) in zip(axes, SWEEP_FIGURES, strict=True):
+        values_all: list[float] = []
+        for g, (values, members) in enumerate(groups.items()):
+            colour = colours[g % len(colours)]
+            offset = -0.4 + (g + 0.5) * width
+            name = ", ".join(f"{n}={_label(v)}" for n, v in zip(group_names, values, strict=True)) or "all draws"
+            stable_x, stable_y, unstable_x, boxes, positions = [], [], [], [], []
+            for i, d in enumerate(delays):
+                at = [r for r in members if r["delay_ms"] == d]
+                ok = [r for r in at if r.get("status") == "ok" and isinstance(r.get(key), int | float)
+                      and np.isfinite(r[key])]  # fmt: skip
+                stable_x += [i + offset + _jitter(r["draw"], width) for r in ok]
+                stable_y += [r[key] for r in ok]
+                unstable_x += [i + offset + _jitter(r["draw"], width) for r in at if r.get("status") == "unstable"]
+                if ok:
+                    boxes.append([r[key] for r in ok])
+                    positions.append(i + offset)
+            values_all += stable_y
+            if boxes:
+                ax.boxplot(boxes, positions=positions, widths=0.7 * width, showfliers=False, manage_ticks=False,
+                           medianprops={"color": colour}, boxprops={"color": colour}, whiskerprops={"color": colour},
+                           capprops={"color": colour})  # fmt: skip
+            not_run = sum(r.get("status") not in ("ok", "unstable") for r in members)
+            legend = f"{name}: {len(stable_y)} stable, {len(unstable_x)} unstable" + (
+                f", {not_run} failed/not run" if not_run else ""
+            )
+            points = ax.scatter(stable_x, stable_y, s=12, color=colour, alpha=0.7, label=legend, zorder=3)
+            points.set_gid(f"stable|{name}")
+            marks = ax.scatter(unstable_x, [0.97] * len(unstable_x), marker="x", s=40, color="#c00000", zorder=4,
+                               transform=ax.get_xaxis_transform(), clip_on=False)  # fmt: skip
+            marks.set_gid(f"unstable|{name}")
+        if values_all and min(values_all) > 0 and max(values_all) > 10 * min(values_all):
+            ax.set_yscale("log")
+        elif values_all and max(values_all) > 0:
+            ax.set_ylim(0, 1.15 * max(values_all))
+        ax.set_ylabel(label)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(loc="upper left", fontsize="small")
+    axes[1].set_xticks(range(len(delays)), [_label(d) for d in delays])
+    axes[1].set_xlim(-0.5, len(delays) - 0.5)
+    axes[1].set_xlabel("one-way delay T (ms)")
+    fig.suptitle(f"Errors over the draws of the true plants (red x: unstable)\n{title}", fontsize=11)
+    return _save(fig, out_dir / "draws_spread.png")
+
+
+def _jitter(draw: int, width: float) -> float:
+    """A point's offset within its strip: deterministic in the draw index (golden-ratio sequence), |.| < width/4."""
+    return (((draw * 0.6180339887498949) % 1.0) - 0.5) * 0.5 * width

@@ -26,6 +26,7 @@ from hil.plant.world import Impedance
 from hil.runtime.safe_hold import SafeHoldParams
 from master_station.config import default_master_drive
 from slave_station.config import default_slave_drive
+from teleop.draws import DrawRanges
 
 
 @dataclass(frozen=True)
@@ -34,7 +35,8 @@ class Scenario:
     engaged only beyond this position (free motion before it); None: permanent contact (the paper).
     estimator: the slave's online identification of the environment (off by default). controller: the
     bilateral scheme of both stations (an installed `teleop.controllers` plugin); controllers: the
-    schemes' parameters, a `[controllers.<name>]` table each (`hil.control.params`)."""
+    schemes' parameters, a `[controllers.<name>]` table each (`hil.control.params`). draws: the ranges
+    `teleop sweep --draws` draws the hand and the environment from (`teleop.draws`; not used by a run)."""
 
     MOVED_KEYS: ClassVar[dict[str, str]] = MOVED_SCHEME_KEYS
 
@@ -58,6 +60,7 @@ class Scenario:
     master_drive: DriveScaling = field(default_factory=default_master_drive)
     slave_drive: DriveScaling = field(default_factory=default_slave_drive)
     force_noise_std_n: float = 0.0
+    draws: DrawRanges | None = None
 
     def __post_init__(self) -> None:
         if not self.delay_ms >= 0:

@@ -3,7 +3,9 @@
 A grid is the one-way delays (ms) times the values of any dotted `Scenario` field
 (`controllers.paper.slave.reaching.epsilon`, `rate_hz`, `operator.amplitude_n`, ...). Values are parsed by the field's
 type. Each case has a stable id: the first 12 hex digits of the SHA-256 of the canonical JSON of the
-mode and the case's full scenario, so the same configuration has the same id on any machine.
+mode and the case's full scenario (and its draw, with --draws), so the same configuration has the same id on
+any machine. With `draws` N, every grid point is run with N draws of the true plants (`teleop.draws`), the
+draw index varying slowest; a case's scenario never carries the `[draws]` table (a run does not use it).
 """
 
 from __future__ import annotations
@@ -15,12 +17,13 @@ import json
 import math
 import types
 import typing
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from hil.config import ConfigError, to_mapping, with_overrides
 from hil.control import registry
 from hil.control.params import SchemeParams
+from teleop.draws import PLANTS, DrawRanges, draw_plants
 from teleop.scenario import Scenario
 
 DEFAULT_DELAYS_MS = (0.0, 10.0, 50.0, 100.0, 200.0, 500.0, 1000.0)
@@ -32,11 +35,13 @@ class GridError(ValueError):
 
 @dataclass(frozen=True)
 class Case:
-    """One point of the grid: its id, the swept values (delay_ms first) and the full scenario."""
+    """One point of the grid: its id, the swept values (delay_ms first, then draw with --draws) and the full
+    scenario; drawn: the true plants' values of its draw by dotted name (empty without --draws)."""
 
     case_id: str
     params: dict[str, Any]
     scenario: Scenario
+    drawn: dict[str, float] = field(default_factory=dict)
 
 
 def _number(text: str, what: str) -> float:
@@ -87,6 +92,7 @@ def field_type(name: str) -> Any:
     parts = name.split(".")
     for i, part in enumerate(parts):
         where = ".".join(parts[:i]) or "the scenario"
+        tp = _unoptional(tp)
         if typing.get_origin(tp) is dict or tp is dict:
             return None
         if tp is SchemeParams:  # controllers.<scheme>: the scheme's params dataclass
@@ -113,6 +119,15 @@ def field_type(name: str) -> Any:
     if typing.get_origin(tp) in (typing.Union, types.UnionType):  # an optional field (e.g. wall_m): its type
         args = [a for a in typing.get_args(tp) if a is not type(None)]
         tp = args[0] if len(args) == 1 else None
+    return tp
+
+
+def _unoptional(tp: Any) -> Any:
+    """X for an optional table `X | None` (e.g. draws), else tp."""
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1 and dataclasses.is_dataclass(args[0]):
+            return args[0]
     return tp
 
 
@@ -154,14 +169,36 @@ def parse_param(spec: str) -> tuple[str, list[Any]]:
     return name, list(dict.fromkeys(parsed))
 
 
-def case_id(mode: str, sc: Scenario) -> str:
-    """Stable id of a case: sha256 of the canonical JSON of mode + full scenario, first 12 hex digits."""
-    canonical = json.dumps({"mode": mode, "scenario": to_mapping(sc)}, sort_keys=True, separators=(",", ":"))
+def case_id(mode: str, sc: Scenario, draw: int | None = None) -> str:
+    """Stable id of a case: sha256 of the canonical JSON of mode + full scenario (+ the draw index, with
+    --draws: two draws of degenerate ranges are still two cases), first 12 hex digits."""
+    data: dict[str, Any] = {"mode": mode, "scenario": to_mapping(sc)}
+    if draw is not None:
+        data["draw"] = draw
+    canonical = json.dumps(data, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(canonical.encode()).hexdigest()[:12]
 
 
-def build_cases(mode: str, base: Scenario, delays_ms: list[float], params: dict[str, list[Any]]) -> list[Case]:
-    """Every combination of the parameters' values, the delay varying fastest."""
+def check_draws(params: dict[str, list[Any]], draws: int | None) -> None:
+    """GridError if the swept parameters clash with the draws: a true plant both swept and drawn, or the
+    `[draws]` ranges swept without --draws."""
+    for name in params:
+        root = name.split(".")[0]
+        if draws is not None and root in PLANTS:
+            raise GridError(f"--param {name}: --draws draws the true plants ({', '.join(PLANTS)}): "
+                            "sweep them or draw them, not both")  # fmt: skip
+        if draws is None and root == "draws":
+            raise GridError(f"--param {name}: the [draws] ranges act only with --draws")
+
+
+def build_cases(
+    mode: str, base: Scenario, delays_ms: list[float], params: dict[str, list[Any]], draws: int | None = None
+) -> list[Case]:
+    """Every combination of the parameters' values, the delay varying fastest; with `draws` N, each of them
+    N times (draws 0 .. N-1 of the true plants, the draw varying slowest)."""
+    check_draws(params, draws)
+    if draws is not None and base.draws is None:  # the default ranges, as a table a --param can change
+        base = base.replace(draws=DrawRanges())
     names = list(params)
     cases = []
     for combo in itertools.product(*(params[n] for n in names), delays_ms):
@@ -172,7 +209,16 @@ def build_cases(mode: str, base: Scenario, delays_ms: list[float], params: dict[
         except ConfigError as exc:
             case = ", ".join(f"{k}={v}" for k, v in values.items())
             raise GridError(f"--param {case}: {exc}" if values else f"--delays-ms {combo[-1]:g}: {exc}") from None
-        cases.append(Case(case_id(mode, sc), {"delay_ms": combo[-1], **values}, sc))
+        if draws is None:
+            sc = sc.replace(draws=None)
+            cases.append(Case(case_id(mode, sc), {"delay_ms": combo[-1], **values}, sc))
+            continue
+        for i in range(draws):
+            drawn_sc, drawn = draw_plants(sc, i)
+            cases.append(Case(case_id(mode, drawn_sc, i), {"delay_ms": combo[-1], "draw": i, **values}, drawn_sc,
+                              drawn))  # fmt: skip
+    if draws is not None:  # the draw varying slowest: every grid point has its first draws first
+        cases.sort(key=lambda c: c.params["draw"])
     if len({c.case_id for c in cases}) != len(cases):
         raise GridError("two grid points give the same scenario")
     return cases

@@ -40,13 +40,13 @@ from teleop.rundir import InUse, being_written, write_text, writing
 from teleop.scenario import Scenario
 from teleop.simulate_cmd import check_offline_length, scenario_from_args
 from teleop.sweep import DEFAULT_DELAYS_MS, Case, GridError, build_cases, parse_delays, parse_param
-from teleop.sweep_results import DONE, case_row, read_results, write_results
+from teleop.sweep_results import DONE, case_row, read_results, write_draws_summary, write_results
 
 if TYPE_CHECKING:
     from teleop.sweep_runners import Outcome
 
 PARTIAL = re.compile(r"(?P<out>.+)\.tmp-[a-z0-9_]{8}")  # DIR.tmp-XXXXXXXX, as tempfile.mkdtemp names it
-SPEC_FLAGS = ("mode", "delays_ms", "controller", "param", "config", "duration", "seed", "settle", "paper")
+SPEC_FLAGS = ("mode", "delays_ms", "controller", "param", "draws", "config", "duration", "seed", "settle", "paper")
 
 
 def register(sub: Any) -> None:
@@ -58,6 +58,10 @@ def register(sub: Any) -> None:
                    "(a swept parameter: results and plots per controller; default: the scenario's)")  # fmt: skip
     p.add_argument("--param", action="append", metavar="NAME=V1,V2", help="also sweep a dotted scenario"
                    " field, e.g. slave.reaching.epsilon=0.1,0.2 (repeatable; the grid: every combination)")  # fmt: skip
+    p.add_argument("--draws", type=positive_int, metavar="N", help="sim: run every grid point with N draws of "
+                   "the true plants (master device, hand, slave robot, environment) inside the paper scheme's "
+                   "bounds and the [draws] ranges, from the seed; summed up in draws.json, draws.md and "
+                   "draws_spread.png")  # fmt: skip
     p.add_argument("--config", metavar="FILE", help="TOML file with the base scenario")
     p.add_argument("--duration", type=positive_float, metavar="S", help="length of each case in s (20)")
     p.add_argument("--seed", type=seed, help="seed of every random draw (0)")
@@ -117,6 +121,8 @@ def _spec_from_args(args: argparse.Namespace) -> tuple[dict[str, Any], Scenario]
     mode = args.mode or "sim"
     if mode == "sim":
         check_offline_length(base)
+    if mode == "hil" and args.draws is not None:
+        raise UsageError("--draws: draws the offline engine's plants; the stations' plants come from their configs")
     if mode == "hil" and base.paper:
         raise UsageError("--paper is the offline engine's idealised timing; --mode hil runs in real time")
     for name in args.controller.split(",") if args.controller is not None else []:
@@ -128,6 +134,8 @@ def _spec_from_args(args: argparse.Namespace) -> tuple[dict[str, Any], Scenario]
         params = dict(parse_param(p) for p in given)
     except GridError as exc:
         raise UsageError(str(exc)) from None
+    if args.draws is not None and args.map is not None:
+        raise UsageError("--map: not with --draws (draws_spread.png shows the draws; draws.md the fraction stable)")
     if len(params) != len(given):
         raise UsageError("--param: the same parameter is given twice (--controller is --param controller=...)")
     if base.duration_s <= max(delays) * 1e-3 + base.warmup_s:
@@ -139,6 +147,8 @@ def _spec_from_args(args: argparse.Namespace) -> tuple[dict[str, Any], Scenario]
         "mode": mode, "delays_ms": delays, "params": params, "config": args.config,
         "duration_s": base.duration_s, "settle_s": base.warmup_s, "seed": base.seed,
     }  # fmt: skip
+    if args.draws is not None:
+        spec["draws"] = args.draws
     return spec, base
 
 
@@ -260,10 +270,10 @@ def run(args: argparse.Namespace) -> int:
     if args.rerun_connect and spec["mode"] != "hil":
         raise UsageError("--rerun-connect: the live view is of the stations (--mode hil)")
     try:
-        cases = build_cases(spec["mode"], base, spec["delays_ms"], spec["params"])
+        cases = build_cases(spec["mode"], base, spec["delays_ms"], spec["params"], spec.get("draws"))
     except GridError as exc:
         raise UsageError(str(exc)) from None
-    args.map_axes = map_axes(args.map, spec)
+    args.map_axes = map_axes(args.map, spec) if spec.get("draws") is None else None
     if in_place:
         tmp = src
     else:
@@ -291,8 +301,16 @@ def _sweep(
 
     mode = spec["mode"]
     spec = {**spec, "code_version": code_version(), "cases": len(cases)}
-    names = ["delay_ms", *spec["params"]]
+    draws = spec.get("draws")
+    names = ["delay_ms", *(["draw"] if draws is not None else []), *spec["params"]]
     header = {"mode": mode, "code_version": spec["code_version"], "parameters": names}
+    group_names = [n for n in names if n != "draw"]  # a grid point of the draws' summary
+
+    def write_all(rows_now: list[dict[str, Any]]) -> None:
+        write_results(tmp, header, rows_now)
+        if draws is not None:
+            write_draws_summary(tmp, rows_now, group_names, base.seed)
+
     rows: dict[str, dict[str, Any]] = {}
     todo = []
     for case in cases:
@@ -302,13 +320,13 @@ def _sweep(
             if src is not None and src != tmp and (src / "cases" / case.case_id).is_dir():
                 _copy_case(src / "cases" / case.case_id, tmp / "cases" / case.case_id)
         else:
-            rows[case.case_id] = case_row(case.case_id, case.params, None, None)
+            rows[case.case_id] = case_row(case.case_id, {**case.params, **case.drawn}, None, None)
             todo.append(case)
             if (tmp / "cases" / case.case_id).exists():  # what a killed run of the case left (resumed in place)
                 shutil.rmtree(tmp / "cases" / case.case_id)
     (tmp / "cases").mkdir(exist_ok=True)
     write_text(tmp / "scenario.toml", to_toml(base))  # atomic: a kill leaves a partial sweep --resume reads
-    write_results(tmp, header, list(rows.values()))
+    write_all(list(rows.values()))
     # last: a DIR.tmp-XXXXXXXX with sweep.json is a partial sweep, with every file --resume reads
     write_text(tmp / "sweep.json", json.dumps(spec, indent=2) + "\n")
     progress = Progress(len(todo), f"teleop sweep ({mode})")
@@ -317,10 +335,10 @@ def _sweep(
 
     def on_done(case: Case, outcome: Outcome) -> None:
         metrics, failure = outcome
-        row = case_row(case.case_id, case.params, metrics, failure)
+        row = case_row(case.case_id, {**case.params, **case.drawn}, metrics, failure)
         row["code_version"] = spec["code_version"]  # a resumed sweep may mix versions: each row says which
         rows[case.case_id] = row
-        write_results(tmp, header, list(rows.values()))  # what a killed sweep leaves behind is resumable
+        write_all(list(rows.values()))  # what a killed sweep leaves behind is resumable
         label = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in case.params.items())
         progress.advance(f"{label}: {row['status']}")
 
@@ -340,11 +358,15 @@ def _sweep(
         interrupted = True
         sys.stderr.write("\nteleop sweep: interrupted; writing the cases done so far\n")
     final = list(rows.values())
-    write_results(tmp, header, final)
+    write_all(final)
     if not args.no_plots:
-        from teleop.plots import MAP_METRICS, errors_vs_delay, stability_map  # matplotlib: not for the parser
+        from teleop.plots import MAP_METRICS, draws_spread, errors_vs_delay, stability_map  # matplotlib: only here
 
-        errors_vs_delay(final, names[1:], tmp, f"{mode}, {base.duration_s:g} s per case")
+        title = f"{mode}, {base.duration_s:g} s per case"
+        if draws is None:
+            errors_vs_delay(final, names[1:], tmp, title)
+        else:  # one line per draw would be unreadable: the draws' spread at each delay instead
+            draws_spread(final, group_names[1:], tmp, f"{draws} draws of the plants, seed {base.seed}, {title}")
         if args.map_axes is not None:
             x, y = args.map_axes
             stability_map(final, x, y, [n for n in names if n not in (x, y)], tmp,

@@ -128,6 +128,16 @@ def write_results(out_dir: Path, header: dict[str, Any], rows: list[dict[str, An
     (out_dir / "results.md").write_text(markdown_table(rows, header["parameters"]))
 
 
+def write_draws_summary(out_dir: Path, rows: list[dict[str, Any]], group_names: list[str], seed: int) -> None:
+    """draws.json ({seed, parameters: the grid point's names, summary: [one entry per grid point]}) and
+    draws.md, the summary of a sweep with --draws (`teleop.draws.summarize`)."""
+    from teleop.draws import summarize, summary_markdown
+
+    summary = summarize(rows, group_names)
+    write_json(out_dir / "draws.json", {"seed": seed, "parameters": group_names, "summary": summary})
+    (out_dir / "draws.md").write_text(summary_markdown(summary, group_names, seed))
+
+
 def read_results(path: Path) -> dict[str, Any]:
     """results.json of a sweep; raises ValueError with a one-line reason if it is not one."""
     try:
