@@ -87,6 +87,7 @@ def leaves(cls: type, prefix: str = "") -> list[tuple[str, Any]]:
     out = []
     for name, tp in _fields(cls).items():
         dotted = f"{prefix}{name}"
+        tp = _table_type(tp)
         if tp is SchemeParams:
             for scheme, params in _schemes().items():
                 out += leaves(params, f"{dotted}.{scheme}.")
@@ -105,6 +106,7 @@ def tables(cls: type, prefix: str = "") -> list[str]:
     """Dotted names of every table of `cls` ("" for the top level)."""
     out = [prefix.rstrip(".")]
     for name, tp in _fields(cls).items():
+        tp = _table_type(tp)
         if tp is SchemeParams:
             out.append(f"{prefix}{name}")
             for scheme, params in _schemes().items():
@@ -127,11 +129,17 @@ def required_fields(schema: type, table: str) -> set[str]:
     """The fields without a default of a table (they must be given when the table is)."""
     cls: Any = schema
     for part in filter(None, table.split(".")):
-        cls = _schemes()[part] if cls is SchemeParams else typing.get_type_hints(cls)[part]
+        cls = _schemes()[part] if cls is SchemeParams else _table_type(typing.get_type_hints(cls)[part])
     if not dataclasses.is_dataclass(cls):
         return set()
     return {f.name for f in dataclasses.fields(cls)
             if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING}  # fmt: skip
+
+
+def _table_type(tp: Any) -> Any:
+    """X for an optional table X | None (e.g. the scenario's draws), else tp."""
+    base = _base_type(tp)
+    return base if dataclasses.is_dataclass(base) else tp
 
 
 def _base_type(tp: Any) -> Any:
@@ -166,7 +174,10 @@ def table_defaults(schema: type, table: str) -> dict[str, Any]:
     """The scalar fields of a table of the default `schema()` (a table is given whole or not at all)."""
     obj: Any = schema()
     for part in filter(None, table.split(".")):
+        parent = obj
         obj = obj.of(part) if isinstance(obj, SchemeParams) else getattr(obj, part)
+        if obj is None:  # an optional table absent by default: its own defaults
+            obj = _table_type(typing.get_type_hints(type(parent))[part])()
     if not dataclasses.is_dataclass(obj):
         return {}
     data = to_mapping(obj)
