@@ -28,7 +28,7 @@ from hil.cli_errors import UsageError, positive_float
 from hil.config import load_toml, to_toml
 from teleop.rundir import InUse, being_written, new_run_dir, write_json, writing
 from teleop.scenario import Scenario
-from teleop.sweep_results import flatten, markdown_table, read_results
+from teleop.sweep_results import flatten, markdown_table, read_results, write_draws_summary
 
 LAUNCHER_GONE = "its launcher ended before writing metrics.json (killed)"
 RUN_FIGURES = (
@@ -110,14 +110,21 @@ def measure_killed_run(run_dir: Path) -> None:
 
 
 def sweep_report(sweep_dir: Path) -> Path:
-    """Errors against delay and report.md of a sweep; returns the report's path."""
-    from teleop.plots import errors_vs_delay  # here, not at module level: matplotlib, which --help does not need
+    """Errors against delay (with --draws: their spread, draws_spread.png, and the summary of draws.md) and
+    report.md of a sweep; returns the report's path."""
+    from teleop.plots import draws_spread, errors_vs_delay  # here, not at module level: matplotlib, not for --help
 
     data = read_results(sweep_dir / "results.json")
     rows, names = data["rows"], data["parameters"]
     durations = sorted({r["duration_s"] for r in rows if isinstance(r.get("duration_s"), float)})
     per_case = f", {durations[0]:g} s per case" if len(durations) == 1 else ""
-    figures = errors_vs_delay(rows, names[1:], sweep_dir, f"{data.get('mode')}{per_case}")
+    title = f"{data.get('mode')}{per_case}"
+    draws = "draw" in names
+    others = [n for n in names[1:] if n != "draw"]
+    if draws:
+        figures = [draws_spread(rows, others, sweep_dir, title)]
+    else:
+        figures = errors_vs_delay(rows, names[1:], sweep_dir, title)
     counts = {s: sum(r.get("status") == s for r in rows) for s in ("ok", "unstable", "failed", "pending")}
     lines = [
         f"# Sweep {sweep_dir.name}", "",
@@ -126,10 +133,21 @@ def sweep_report(sweep_dir: Path) -> Path:
     ]  # fmt: skip
     for fig in figures:
         lines += [f"![{fig.stem.replace('_', ' ')}]({fig.name})", ""]
+    if draws:  # the fraction stable and the worst case per grid point, as of the rows now
+        write_draws_summary(sweep_dir, rows, [names[0], *others], _sweep_seed(sweep_dir))
+        lines += ["#" + (sweep_dir / "draws.md").read_text()]
     lines += [markdown_table(rows, names)]
     path = sweep_dir / "report.md"
     path.write_text("\n".join(lines))
     return path
+
+
+def _sweep_seed(sweep_dir: Path) -> int:
+    """The seed in a sweep's sweep.json (0 if it cannot be read)."""
+    try:
+        return int(json.loads((sweep_dir / "sweep.json").read_text())["seed"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0
 
 
 def _station_dirs(a: Path, b: Path) -> dict[str, Path]:

@@ -228,3 +228,14 @@ def test_a_config_with_draws_leaves_ordinary_cases_as_they_were():
     with_table = build_cases("sim", _base().replace(controllers=Scenario().controllers), [0.0, 100.0], {})
     assert [c.case_id for c in plain] == [c.case_id for c in with_table]
     assert Counter(c.scenario.draws for c in with_table) == Counter({None: 2})
+
+
+def test_report_of_a_draws_sweep(draws_sweep, tmp_path):
+    out = tmp_path / "sw"
+    shutil.copytree(draws_sweep[0], out)
+    (out / "draws_spread.png").unlink()
+    code, err = run_in_process(main, ["report", str(out)])
+    assert code == 0, err
+    report = (out / "report.md").read_text()
+    assert "![draws spread](draws_spread.png)" in report and "| fraction stable |" in report
+    assert (out / "draws_spread.png").is_file() and not (out / "position_error_vs_delay.png").exists()
