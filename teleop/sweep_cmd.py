@@ -8,7 +8,8 @@ after the first master data excluded from the metrics (the scenario's warmup).
 The sweep directory is built in DIR.tmp-XXXXXXXX and renamed to DIR at the end (also after Ctrl-C,
 with the cases not run marked "pending"); `--resume DIR` runs the cases that are not done (pending
 or failed) and rewrites DIR the same way. A sweep killed outright leaves DIR.tmp-XXXXXXXX, its
-partial results (results.json is rewritten after every case; the sweep's processes die with it):
+partial results (results.json is rewritten after every case, or, once the rows are so many that writing
+them takes over a tenth of the time between writes, as often as that allows; the sweep's processes die with it):
 `--resume DIR` finds it, runs what is missing in it and renames it to DIR; a new sweep into the same
 `--out DIR` says where it is and exits 2. A lock on the directory being written (teleop.rundir.writing)
 tells a killed sweep's directory from a running one's.
@@ -326,7 +327,9 @@ def _sweep(
                 shutil.rmtree(tmp / "cases" / case.case_id)
     (tmp / "cases").mkdir(exist_ok=True)
     write_text(tmp / "scenario.toml", to_toml(base))  # atomic: a kill leaves a partial sweep --resume reads
+    started = time.monotonic()
     write_all(list(rows.values()))
+    last_write = [time.monotonic(), time.monotonic() - started]  # when results were last written, how long it took
     # last: a DIR.tmp-XXXXXXXX with sweep.json is a partial sweep, with every file --resume reads
     write_text(tmp / "sweep.json", json.dumps(spec, indent=2) + "\n")
     progress = Progress(len(todo), f"teleop sweep ({mode})")
@@ -338,7 +341,10 @@ def _sweep(
         row = case_row(case.case_id, {**case.params, **case.drawn}, metrics, failure)
         row["code_version"] = spec["code_version"]  # a resumed sweep may mix versions: each row says which
         rows[case.case_id] = row
-        write_all(list(rows.values()))  # what a killed sweep leaves behind is resumable
+        now = time.monotonic()
+        if now - last_write[0] >= 10.0 * last_write[1]:  # writing thousands of rows is slow: <= 10 % of the time
+            write_all(list(rows.values()))  # what a killed sweep leaves behind is resumable
+            last_write[:] = [time.monotonic(), time.monotonic() - now]
         label = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in case.params.items())
         progress.advance(f"{label}: {row['status']}")
 
