@@ -239,3 +239,21 @@ def test_report_of_a_draws_sweep(draws_sweep, tmp_path):
     report = (out / "report.md").read_text()
     assert "![draws spread](draws_spread.png)" in report and "| fraction stable |" in report
     assert (out / "draws_spread.png").is_file() and not (out / "position_error_vs_delay.png").exists()
+
+
+def test_draws_table_of_the_config_is_kept_for_resume(tmp_path):
+    """The [draws] ranges of --config are stored with the base scenario: a resume rebuilds the same cases."""
+    config = tmp_path / "c.toml"
+    config.write_text("[draws.hand]\nmass_kg = { min = 2.0, max = 2.0 }\n")
+    out = tmp_path / "sw"
+    code, err = run_in_process(main, ["sweep", "--delays-ms", "0", "--draws", "2", "--duration", "2", "--workers",
+                                      "1", "--no-plots", "--config", str(config), "--out", str(out)])  # fmt: skip
+    assert code == 0, err
+    rows = json.loads((out / "results.json").read_text())["rows"]
+    assert [r["hand.mass_kg"] for r in rows] == [2.0, 2.0]  # degenerate: that value; the others drawn
+    assert rows[0]["hand.damping_nspm"] != rows[1]["hand.damping_nspm"]
+    assert "[draws.hand.mass_kg]" in (out / "scenario.toml").read_text()
+    code, err = run_in_process(main, ["sweep", "--resume", str(out), "--no-plots"])
+    assert code == 0 and "2 of 2 cases already done" in err, err
+    again = json.loads((out / "results.json").read_text())["rows"]
+    assert [r["case_id"] for r in again] == [r["case_id"] for r in rows]
