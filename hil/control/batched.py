@@ -11,8 +11,9 @@ case's batched trace is the scalar engine's, bit for bit on this machine.
 
 Only the laws' constant-period form is batched: every step takes the control period (no overruns, as in
 the engine), and neither the paper's target adaptation nor a master target sent to the slave (`supports`
-is False with adaptation on); of the paper's laws, the sampled ones (`law = "sampled"`). A law that raises on a non-finite command (the paper's) returns it instead:
-the runner hands every case whose trace goes non-finite to the scalar engine.
+is False with adaptation on); of the paper's laws, the sampled ones (`law = "sampled"`). A law that raises
+on a non-finite command (the paper's) returns it instead: the runner hands every case whose trace goes
+non-finite to the scalar engine.
 
 Schemes register a `BatchedScheme` under their name in `BATCHED` (`register`); `get(name)` is None for a
 scheme without one (the runner then uses the scalar engine).
