@@ -6,7 +6,8 @@ skipped deadlines, with pass/fail against the targets:
   1 kHz: work p50 <= 30 us, work p99 <= 80 us, period error p99 <= 50 us, overruns <= 0.1 %
   2 kHz: period error p99 <= 100 us, overruns <= 0.5 %
 --baseline DIR runs the same cases with the project checked out in DIR (its own .venv) first, in the same
-run, so that a change is compared on the same machine under the same load; the load average is recorded.
+run, so that a change is compared on the same machine under the same load; the load average and the CPU
+time the hypervisor took from this VM during each run (steal, /proc/stat) are recorded.
 Run: .venv/bin/python bench/cycle_budget.py [--rates 1000,2000] [--duration 20] [--baseline /path/to/old/tree]
 """
 
@@ -31,13 +32,24 @@ KEYS = (
 )  # fmt: skip
 
 
+def cpu_times() -> tuple[int, int]:
+    """(steal, total) jiffies of all CPUs since boot, from /proc/stat."""
+    fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    return fields[7] if len(fields) > 7 else 0, sum(fields)
+
+
 def run_demo(tree: Path, rate: float, duration: float, delay_ms: float, out: Path) -> dict:
     python = tree / ".venv" / "bin" / "python"
     cmd = [str(python), "-m", "teleop", "demo", "--delay-ms", str(delay_ms), "--duration", str(duration),
            "--rate", str(rate), "--out", str(out), "--no-plots"]  # fmt: skip
     load_before = os.getloadavg()[0]
+    steal0, total0 = cpu_times()
     proc = subprocess.run(cmd, cwd=tree, capture_output=True, text=True)
-    result: dict = {"exit_code": proc.returncode, "load_avg_1min_before": load_before}
+    steal1, total1 = cpu_times()
+    result: dict = {
+        "exit_code": proc.returncode, "load_avg_1min_before": load_before,
+        "steal_percent": round(100.0 * (steal1 - steal0) / max(total1 - total0, 1), 2),
+    }  # fmt: skip
     for role in ("master", "slave"):
         summary_path = out / f"{role}_summary.json"
         if not summary_path.exists():
@@ -59,15 +71,17 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=20.0, help="each run (s)")
     ap.add_argument("--delay-ms", type=float, default=200.0)
     ap.add_argument("--baseline", metavar="DIR", help="another checkout of the project (with its .venv) to run first")
+    ap.add_argument("--repeat", type=int, default=1, help="runs of each case, baseline and this tree alternating")
     ap.add_argument("--keep", metavar="DIR", help="keep the run directories under DIR")
     args = ap.parse_args()
     root = Path(args.keep or tempfile.mkdtemp(prefix="cycle-budget-"))
     trees = ([("baseline", Path(args.baseline).resolve())] if args.baseline else []) + [("this", REPO)]
     out: dict = {"cpu_count": os.cpu_count(), "duration_s": args.duration, "delay_ms": args.delay_ms, "runs": []}
     for rate in (float(r) for r in args.rates.split(",")):
-        for name, tree in trees:
-            res = run_demo(tree, rate, args.duration, args.delay_ms, root / f"{name}-{rate:g}Hz")
-            out["runs"].append({"tree": name, "path": str(tree), "rate_hz": rate, **res})
+        for i in range(args.repeat):
+            for name, tree in trees:
+                res = run_demo(tree, rate, args.duration, args.delay_ms, root / f"{name}-{rate:g}Hz-{i}")
+                out["runs"].append({"tree": name, "path": str(tree), "rate_hz": rate, "repeat": i, **res})
             print(f"{name} {rate:g} Hz done", file=sys.stderr)
     json.dump(out, sys.stdout, indent=2)
     print()

@@ -23,8 +23,9 @@ from teleop.scenario import Scenario
 from teleop.sweep_results import flatten
 
 REL = 1e-9
-# the paper's sampled laws (its discrete laws, the default, are not batched: they run in the scalar engine)
+# the paper's sampled laws (the default; its discrete laws are not batched: they run in the scalar engine)
 SAMPLED = SchemeParams.from_table({"paper": {"master": {"law": "sampled"}, "slave": {"law": "sampled"}}}, "controllers")
+DISCRETE = SchemeParams.from_table({"paper": {"master": {"law": "discrete"}, "slave": {"law": "discrete"}}}, "c")
 
 
 def assert_same_metrics(batch: dict, scalar: dict, what: str) -> None:
@@ -108,7 +109,7 @@ def test_what_is_not_batched_runs_in_the_scalar_engine(monkeypatch):
     base = Scenario(controllers=SAMPLED, duration_s=1.0, warmup_s=0.2)
     fallback = [
         base.replace(controllers=SchemeParams({"paper": adapting})),
-        base.replace(controllers=SchemeParams({})),  # the paper's discrete laws (the default)
+        base.replace(controllers=DISCRETE),
         base.replace(wall_m=0.05),
         base.replace(estimator=base.estimator.__class__(enabled=True)),
     ]

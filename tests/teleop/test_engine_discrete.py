@@ -13,7 +13,7 @@ from hil.plant.world import Impedance, MassSpringDamper
 from teleop.engine import simulate
 from teleop.scenario import Scenario
 
-SAMPLED = {"controllers.paper.master.law": "sampled", "controllers.paper.slave.law": "sampled"}
+DISCRETE = {"controllers.paper.master.law": "discrete", "controllers.paper.slave.law": "discrete"}
 SHORT = 9.0  # s: two pulse edges (4 s and 8 s) after the warmup
 
 
@@ -34,7 +34,7 @@ def ideal_position(sc: Scenario, t: np.ndarray) -> np.ndarray:
 @pytest.fixture(scope="module")
 def runs():
     sc = Scenario(delay_ms=200.0, duration_s=SHORT)
-    return {"discrete": simulate(sc), "sampled": simulate(with_overrides(sc, SAMPLED))}
+    return {"discrete": simulate(with_overrides(sc, DISCRETE)), "sampled": simulate(sc)}
 
 
 def test_discrete_beats_sampled_at_1khz_and_meets_the_targets(runs):
@@ -68,7 +68,7 @@ def random_plants(count: int, seed: int, base: Scenario) -> list[Scenario]:
 
 def test_stable_for_random_true_plants_inside_the_bounds():
     """6 plants here, 4.5 s each (a pulse edge after the warmup); bench/discrete_robustness.py runs 50."""
-    for sc in random_plants(6, 15, Scenario(delay_ms=200.0, duration_s=4.5)):
+    for sc in random_plants(6, 15, with_overrides(Scenario(delay_ms=200.0, duration_s=4.5), DISCRETE)):
         m = simulate(sc).metrics
         assert m["stable"], (sc.master_device, sc.slave_robot, m.get("unstable_reason"))
         assert m["position_error_rms_m"] < 0.5e-3
