@@ -13,8 +13,8 @@ paper, pp, pf, wave), in the sampled timing (`hil.device.plant.SampledPlant`: qu
 period of latched torque, drive limits, seeded force noise) or the paper's (`IdealPlant`), any operator
 profile (evaluated once per step per distinct profile), no outages, not through CAN.
 Falls back to the scalar engine: a scheme without a batched step (a plugin), the paper's target
-adaptation, the environment estimator, a wall, and any scenario that studies an unknown environment
-(`Scenario.studies_environment`: its metrics need the estimate and target columns); and, after the
+adaptation, the environment estimator and a wall (a scenario that studies an unknown environment otherwise,
+e.g. a drawn environment of `--draws`, is batched: its master renders its configured target); and, after the
 lockstep run, any case whose trace went non-finite or hit the drive's count range (where the scalar
 engine may raise: such a case is rerun by `simulate`, which gives its exact outcome).
 """
@@ -56,8 +56,6 @@ def scalar_reason(sc: Scenario) -> str | None:
         return "the environment estimator is not batched"
     if sc.wall_m is not None:
         return "a wall is not batched"
-    if sc.studies_environment:
-        return "the unknown-environment metrics are not batched"
     return None
 
 
@@ -362,5 +360,12 @@ def _metrics(
             if np.any(np.abs(trace[name]) >= I32_MAX / drive.increments_per_m):
                 return None
     trace["hold_weight"] = np.ones(length)
+    if sc.studies_environment:  # the unknown-environment metrics read the target the master rendered
+        # without target adaptation (not batched) a master renders its configured target all along, with no offset
+        model = sc.scheme.environment_model(sc.params)
+        rendered = (math.nan,) * 4 if model is None else (model.mass_kg, model.damping_nspm, model.stiffness_npm, 0.0)
+        for f, value in zip(("m", "b", "k", "f0"), rendered, strict=True):
+            trace[f"target_{f}"] = np.full(length, value)
+            trace[f"est_{f}"] = np.full(length, math.nan)  # no estimator (not batched)
     trace["passivity_j"] = channel_energy(trace["t"], trace["f_h"], trace["dx_m"], trace["f_e"], trace["dx_s"])
     return compute_metrics(sc, trace, reason)

@@ -86,10 +86,14 @@ def test_per_case_parameters_plants_profiles_noise_and_a_diverging_case():
         base.replace(controllers=SchemeParams({"paper": PaperParams(
             master=base.params.master, slave=dataclasses.replace(slave, beta=5.0, gamma=1.3)
         )})),
+        base.replace(environment=Impedance(0.7, 14.0, 30.0)),  # another environment: its metrics too
     ]
-    for sc, metrics in zip(scenarios, lockstep(scenarios), strict=True):
+    assert scenarios[-1].studies_environment
+    pf = [base.replace(controller="pf"), base.replace(controller="pf", environment=Impedance(1.3, 6.0, 70.0))]
+    for sc, metrics in zip(scenarios + pf, lockstep(scenarios) + lockstep(pf), strict=True):
         assert metrics is not None
         assert_same_metrics(metrics, simulate(sc).metrics, f"{sc}")
+    assert "unknown_environment" in lockstep(scenarios[-2:])[1]
     # the paper's design with a 50 ms step diverges: the run stops where the scalar engine's does
     fast = {"reaching": {"fast": True}}
     diverging = [
