@@ -1,8 +1,11 @@
-"""Wall time of the offline engine: a 20 s run at 1 kHz (default timing) and with the paper's timing.
+"""Speed of the offline engine: a 20 s run at 1 kHz (default timing) and with the paper's timing, in-process.
 
-Prints JSON: for each case the wall time (s, best of --repeat) and the speed-up over real time.
-Target: at least 20x faster than real time at 1 kHz on 2 cores.
-Run: .venv/bin/python bench/simulate_speed.py [--repeat 3]
+Prints JSON: for each case the wall and CPU time (s, best of --repeat) inside the process and the speed-up
+over real time; `teleop simulate` as a whole process (imports, engine, trace, metrics, figures, recording;
+and with --no-plots). --baseline DIR runs the same measurements with the project checked out in DIR (its
+own .venv) in the same run, alternating with this tree, so a speed-up is measured under the same load.
+Target: in-process >= 100x real time at 1 kHz; `teleop simulate` as a whole process >= 30x for 20 s.
+Run: .venv/bin/python bench/simulate_speed.py [--repeat 3] [--baseline /path/to/old/tree]
 """
 
 from __future__ import annotations
@@ -10,38 +13,91 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
-from hil.config import with_overrides
-from teleop.engine import simulate
-from teleop.scenario import Scenario
-from teleop.simulate_cmd import PAPER_PRESET
+REPO = Path(__file__).resolve().parents[1]
+
+
+def in_process(duration_s: float, repeat: int) -> dict:
+    """The engine's timings in this interpreter (the tree it imports from)."""
+    from hil.config import with_overrides
+    from teleop.engine import simulate
+    from teleop.scenario import Scenario
+    from teleop.simulate_cmd import PAPER_PRESET
+
+    cases = {
+        "sampled_1khz": Scenario(duration_s=duration_s),
+        "paper_10khz": with_overrides(Scenario(duration_s=duration_s), PAPER_PRESET),
+    }
+    out = {}
+    for name, sc in cases.items():
+        walls, cpus = [], []
+        for _ in range(repeat):
+            t0, c0 = time.perf_counter(), time.process_time()
+            simulate(sc)
+            walls.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
+        out[name] = {
+            "wall_s_best": round(min(walls), 4),
+            "cpu_s_best": round(min(cpus), 4),
+            "steps": int(round(sc.duration_s / sc.control_period_s)),
+            "speedup_vs_real_time_wall": round(sc.duration_s / min(walls), 1),
+            "speedup_vs_real_time_cpu": round(sc.duration_s / min(cpus), 1),
+        }
+    return out
+
+
+def whole_process(tree: Path, duration_s: float, repeat: int, extra: list[str]) -> dict:
+    """Wall time (s, best of repeat) of `teleop simulate` run as a user runs it, from tree's venv."""
+    walls = []
+    for _ in range(repeat):
+        with tempfile.TemporaryDirectory() as tmp:
+            cmd = [str(tree / ".venv" / "bin" / "teleop"), "simulate", "--duration", str(duration_s), "--out",
+                   str(Path(tmp) / "run"), *extra]  # fmt: skip
+            t0 = time.perf_counter()
+            subprocess.run(cmd, cwd=tree, check=True, capture_output=True)
+            walls.append(time.perf_counter() - t0)
+    return {"wall_s_best": round(min(walls), 3), "speedup_vs_real_time": round(duration_s / min(walls), 1)}
+
+
+def measure(tree: Path, duration_s: float, repeat: int) -> dict:
+    """Every figure for tree: in-process in a child interpreter of its venv, then the whole command."""
+    child = subprocess.run(
+        [str(tree / ".venv" / "bin" / "python"), str(Path(__file__).resolve()), "--child", "--duration",
+         str(duration_s), "--repeat", str(repeat)],
+        cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)}, check=True, capture_output=True, text=True,
+    )  # fmt: skip
+    return {
+        "in_process": json.loads(child.stdout),
+        "teleop_simulate": whole_process(tree, duration_s, repeat, []),
+        "teleop_simulate_no_plots": whole_process(tree, duration_s, repeat, ["--no-plots"]),
+    }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--baseline", metavar="DIR", help="another checkout of the project (with its .venv)")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    cases = {
-        "sampled_1khz": Scenario(duration_s=args.duration),
-        "paper_10khz": with_overrides(Scenario(duration_s=args.duration), PAPER_PRESET),
-    }
-    out = {"duration_s": args.duration, "cpu_count": os.cpu_count(), "load_avg_1min": os.getloadavg()[0]}
-    for name, sc in cases.items():
-        walls = []
-        for _ in range(args.repeat):
-            t0 = time.perf_counter()
-            simulate(sc)
-            walls.append(time.perf_counter() - t0)
-        best = min(walls)
-        out[name] = {
-            "wall_s_best": round(best, 4),
-            "wall_s_all": [round(w, 4) for w in walls],
-            "steps": int(round(sc.duration_s / sc.control_period_s)),
-            "speedup_vs_real_time": round(sc.duration_s / best, 1),
-        }
-    print(json.dumps(out, indent=2))
+    if args.child:
+        print(json.dumps(in_process(args.duration, args.repeat)))
+        return
+    out: dict = {"duration_s": args.duration, "cpu_count": os.cpu_count(), "load_avg_1min": os.getloadavg()[0]}
+    trees = ([("baseline", Path(args.baseline).resolve())] if args.baseline else []) + [("this", REPO)]
+    for name, tree in trees:
+        out[name] = {"path": str(tree), **measure(tree, args.duration, args.repeat)}
+    if args.baseline:
+        base, this = out["baseline"]["in_process"], out["this"]["in_process"]
+        out["in_process_speedup_cpu"] = {k: round(base[k]["cpu_s_best"] / this[k]["cpu_s_best"], 2) for k in this}
+    out["load_avg_1min_after"] = os.getloadavg()[0]
+    json.dump(out, sys.stdout, indent=2)
+    print()
 
 
 if __name__ == "__main__":
