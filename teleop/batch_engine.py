@@ -3,15 +3,17 @@
 `simulate_many(scenarios)` gives the metrics of each scenario, equal to `teleop.engine.simulate(sc).metrics`
 (to rounding: the batched laws and plants repeat the scalar ones operation for operation, so the traces
 agree bit for bit on this machine, and the metrics are computed by the same `compute_metrics`). Cases of
-one lockstep group share the scheme, the timing, the control period and the number of steps; within a
-group each case has its own delay, parameters, plants, drives, operator profile and noise seed. A group
-is run in chunks of at most `BATCH_CASES` cases (fewer when the runs are long, to bound the memory of the
-trace columns kept: about 12 float64 columns per step and case).
+one lockstep group share the scheme, the timing, the control period, the number of steps and the form of
+the scheme's laws (the paper's discrete or sampled laws: `BatchedScheme.group`); within a group each case
+has its own delay, parameters, plants, drives, operator profile and noise seed. A group is run in chunks
+of at most `BATCH_CASES` cases (fewer when the runs are long, to bound the memory of the trace columns
+kept: about 12 float64 columns per step and case).
 
 Batched (`scalar_reason(sc)` is None): a built-in scheme with a batched step (`hil.control.batched`:
-paper, pp, pf, wave), in the sampled timing (`hil.device.plant.SampledPlant`: quantised sensors, one
-period of latched torque, drive limits, seeded force noise) or the paper's (`IdealPlant`), any operator
-profile (evaluated once per step per distinct profile), no outages, not through CAN.
+paper, with its discrete laws or its sampled ones, pp, pf, wave), in the sampled timing
+(`hil.device.plant.SampledPlant`: quantised sensors, one period of latched torque, drive limits, seeded
+force noise) or the paper's (`IdealPlant`), any operator profile (evaluated once per step per distinct
+profile), no outages, not through CAN.
 Falls back to the scalar engine: a scheme without a batched step (a plugin), the paper's target
 adaptation, the environment estimator, a wall, and any scenario that studies an unknown environment
 (`Scenario.studies_environment`: its metrics need the estimate and target columns); and, after the
@@ -62,9 +64,11 @@ def scalar_reason(sc: Scenario) -> str | None:
 
 
 def group_key(sc: Scenario) -> tuple[Any, ...]:
-    """Scenarios with equal keys can run in one lockstep group."""
+    """Scenarios with equal keys can run in one lockstep group: the scheme, the timing, the control period,
+    the number of steps and the scheme's `group` of the parameters (the paper's: the form of its laws)."""
     dt = sc.control_period_s
-    return (sc.controller, sc.paper, dt, int(round(sc.duration_s / dt)))
+    b = batched.get(sc.controller)
+    return (sc.controller, sc.paper, dt, int(round(sc.duration_s / dt)), None if b is None else b.group(sc.params))
 
 
 def chunk_cases(sc: Scenario) -> int:

@@ -23,8 +23,13 @@ from teleop.scenario import Scenario
 from teleop.sweep_results import flatten
 
 REL = 1e-9
-# the paper's sampled laws (its discrete laws, the default, are not batched: they run in the scalar engine)
+# the paper's sampled laws (the tests of the other schemes run the paper's with these; its discrete laws, the
+# default, have their own)
 SAMPLED = SchemeParams.from_table({"paper": {"master": {"law": "sampled"}, "slave": {"law": "sampled"}}}, "controllers")
+DISCRETE = SchemeParams({})  # the defaults: the paper's discrete laws
+# the discrete laws as `--paper` sets them (teleop.simulate_cmd.PAPER_PRESET): fast reaching, nothing in flight
+PRESET_SIDE = {"reaching": {"fast": True}, "discrete": {"delay_periods": 0}}
+DISCRETE_PRESET = SchemeParams.from_table({"paper": {"master": PRESET_SIDE, "slave": PRESET_SIDE}}, "controllers")
 
 
 def assert_same_metrics(batch: dict, scalar: dict, what: str) -> None:
@@ -41,13 +46,14 @@ def assert_same_metrics(batch: dict, scalar: dict, what: str) -> None:
             assert b == pytest.approx(s, rel=REL, abs=0.0), f"{what}: {key}: {b!r} != {s!r}"
 
 
-def grid(controller: str, paper: bool = False) -> list[Scenario]:
+def grid(controller: str, paper: bool = False, controllers: SchemeParams = SAMPLED) -> list[Scenario]:
     """A few delays, with an unstable case for pp and pf (1 s one way), short runs."""
     duration = 1.0 if paper else 3.0  # the paper's timing: ten times the steps
     return [
-        Scenario(controller=controller, controllers=SAMPLED, delay_ms=d, duration_s=duration, warmup_s=0.3, paper=paper)
+        Scenario(controller=controller, controllers=controllers, delay_ms=d, duration_s=duration, warmup_s=0.3,
+                 paper=paper)
         for d in (0.0, 10.0, 200.0, 1000.0 if not paper else 500.0)
-    ]
+    ]  # fmt: skip
 
 
 @pytest.mark.parametrize("controller", ["paper", "pp", "pf", "wave"])
@@ -72,6 +78,67 @@ def test_the_papers_timing_too(controller):
     for sc, metrics in zip(scenarios, lockstep(scenarios), strict=True):
         assert metrics is not None
         assert_same_metrics(metrics, simulate(sc).metrics, f"{controller} (paper timing) at {sc.delay_ms:g} ms")
+
+
+@pytest.mark.parametrize(("paper", "controllers"), [(False, DISCRETE), (True, DISCRETE), (True, DISCRETE_PRESET)])
+def test_the_papers_discrete_laws_the_default_give_the_scalar_metrics(paper, controllers):
+    scenarios = grid("paper", paper=paper, controllers=controllers)
+    assert all(sc.params.master.law == sc.params.slave.law == "discrete" for sc in scenarios)
+    results = lockstep(scenarios)
+    for sc, metrics in zip(scenarios, results, strict=True):
+        assert metrics is not None, f"discrete at {sc.delay_ms} ms handed back to the scalar engine"
+        assert_same_metrics(metrics, simulate(sc).metrics, f"discrete (paper timing {paper}) at {sc.delay_ms:g} ms")
+    assert results[0]["stable"]
+
+
+def test_per_case_parameters_of_the_discrete_laws():
+    base = Scenario(controller="paper", duration_s=2.0, warmup_s=0.3, delay_ms=50.0)
+    master, slave = base.params.master, base.params.slave
+
+    def paper(master=master, slave=slave):
+        return SchemeParams({"paper": PaperParams(master=master, slave=slave)})
+
+    fast = dataclasses.replace(master.reaching, fast=True)
+    sign = dataclasses.replace(slave.reaching, fast=True, boundary_layer=False)
+    scenarios = [
+        base,
+        base.replace(force_noise_std_n=0.05, seed=3),
+        base.replace(operator={"kind": "sine", "amplitude_n": 5.0, "frequency_hz": 1.0}),
+        base.replace(hand=Impedance(0.5, 2.0, 10.0), delay_ms=120.0),
+        base.replace(controllers=paper(slave=dataclasses.replace(slave, beta=5.0, gamma=1.3))),
+        base.replace(controllers=paper(master=dataclasses.replace(master, reaching=fast)), delay_ms=0.0),
+        base.replace(controllers=paper(slave=dataclasses.replace(slave, reaching=sign))),
+        base.replace(controllers=paper(
+            master=dataclasses.replace(master, discrete=dataclasses.replace(master.discrete, delay_periods=0)),
+            slave=dataclasses.replace(slave, discrete=dataclasses.replace(slave.discrete, delay_periods=0)),
+        )),
+        base.replace(controllers=paper(
+            master=dataclasses.replace(master, discrete=dataclasses.replace(master.discrete, contraction=0.3,
+                                                                             integral=0.0)),
+            slave=dataclasses.replace(slave, discrete=dataclasses.replace(slave.discrete, bandwidth=0.3,
+                                                                           velocity_gain=0.5, acceleration_lead=0.0)),
+        )),
+        base.replace(controllers=paper(
+            master=dataclasses.replace(master, mass_bounds=master.mass_bounds.__class__(0.2, 0.6))
+        ), delay_ms=10.0),
+    ]  # fmt: skip
+    assert len({batch_engine.group_key(sc) for sc in scenarios}) == 1
+    for sc, metrics in zip(scenarios, lockstep(scenarios), strict=True):
+        assert metrics is not None
+        assert_same_metrics(metrics, simulate(sc).metrics, f"{sc}")
+
+
+def test_the_laws_forms_go_in_separate_groups():
+    base = Scenario(duration_s=1.0, warmup_s=0.2)
+    mixed = SchemeParams.from_table({"paper": {"master": {"law": "sampled"}}}, "controllers")
+    cases = [base.replace(delay_ms=float(d), controllers=c) for c in (DISCRETE, SAMPLED, mixed) for d in range(4)]
+    assert all(scalar_reason(sc) is None for sc in cases)
+    assert sorted(map(sorted, plan(cases))) == [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9, 10, 11]]
+    with pytest.raises(ValueError, match="one batchable group"):
+        lockstep(cases[3:5])
+    for sc, metrics in zip(cases[8:], lockstep(cases[8:]), strict=True):  # sampled master, discrete slave
+        assert metrics is not None
+        assert_same_metrics(metrics, simulate(sc).metrics, f"mixed at {sc.delay_ms:g} ms")
 
 
 def test_per_case_parameters_plants_profiles_noise_and_a_diverging_case():
@@ -108,16 +175,16 @@ def test_what_is_not_batched_runs_in_the_scalar_engine(monkeypatch):
     base = Scenario(controllers=SAMPLED, duration_s=1.0, warmup_s=0.2)
     fallback = [
         base.replace(controllers=SchemeParams({"paper": adapting})),
-        base.replace(controllers=SchemeParams({})),  # the paper's discrete laws (the default)
         base.replace(wall_m=0.05),
         base.replace(estimator=base.estimator.__class__(enabled=True)),
     ]
     assert all(scalar_reason(sc) is not None for sc in fallback)
     assert scalar_reason(base) is None
+    assert scalar_reason(base.replace(controllers=DISCRETE)) is None  # the paper's default laws are batched
     assert set(batched.BATCHED) >= {"paper", "pp", "pf", "wave"}
     assert set(batched.BATCHED) <= set(registry.names())
     units = plan([base, *fallback, base.replace(delay_ms=100.0)], parts=1)
-    assert sorted(map(sorted, units)) == [[0, 5], [1], [2], [3], [4]]
+    assert sorted(map(sorted, units)) == [[0, 4], [1], [2], [3]]
     calls = []
     real = batch_engine.simulate
 
@@ -126,9 +193,9 @@ def test_what_is_not_batched_runs_in_the_scalar_engine(monkeypatch):
         return real(sc, *args, **kwargs)
 
     monkeypatch.setattr(batch_engine, "simulate", counting)
-    metrics = simulate_many([base, fallback[2], base.replace(delay_ms=50.0)])
-    assert calls == [fallback[2]]  # the batched cases did not go through the scalar engine
-    assert_same_metrics(metrics[1], real(fallback[2]).metrics, "wall")
+    metrics = simulate_many([base, fallback[1], base.replace(delay_ms=50.0)])
+    assert calls == [fallback[1]]  # the batched cases did not go through the scalar engine
+    assert_same_metrics(metrics[1], real(fallback[1]).metrics, "wall")
     calls.clear()
     simulate_many([base])  # alone in its group: the scalar engine is faster than a lockstep run of one
     assert calls == [base]
