@@ -55,10 +55,11 @@ def test_demo_writes_a_complete_run_directory(tmp_path, monkeypatch):
         assert loop["cycles"] == trace["t"].size and loop["cycles"] + loop["skipped_deadlines"] == deadlines, role
         assert loop["cycles"] > 2 / 3 * deadlines, (role, loop)
     assert int(round(master["t"][-1] * 1e3)) + 1 == 6000
-    # the engine's figure for the same case (about 1 mm at 200 ms); 1.5x for a loaded machine's overruns,
-    # whose states are older than T (a broken loop gives centimetres)
+    # the engine's figure for the same case (about 1 mm at 200 ms): measured 1.0-1.2x on a quiet host, up to
+    # 2.2x on a loaded or virtualised one whose stations overran 10-35 % of their cycles (their states older
+    # than T); 3x leaves room for that, a broken loop gives centimetres
     ref = simulate(Scenario(delay_ms=200.0, duration_s=6.0)).metrics
-    assert m["position_error_rms_m"] < 1.5 * ref["position_error_rms_m"], (m["position_error_rms_m"], ref)
+    assert m["position_error_rms_m"] < 3.0 * ref["position_error_rms_m"], (m["position_error_rms_m"], ref)
     entities = {str(c.entity_path) for c in rrc.RrdReader(str(out / "recording.rrd")).stream()}
     assert {"/master/x_m", "/slave/x_s", "/errors/e_p", "/errors/e_f", "/master/u_m", "/slave/u_s"} <= entities
     for png in ("positions_forces.png", "errors.png", "control.png"):

@@ -51,11 +51,12 @@ def test_hil_sweep_reports_measured_delays_per_case(tmp_path, monkeypatch, capsy
         start, end = row["tracking_window_s"]
         assert 0.5 <= start < 0.5 + 1.0 + row["delay_ms"] * 1e-3 and end > start + 1.5
         # against the offline engine on the same case and window (its window starts at T + warmup): about
-        # 0.7-0.9 mm. Measured unloaded 1.6x (0 ms) and 1.8x (200 ms): the stations' real-time start is in
-        # this short window; 3x leaves room for a loaded machine's overruns, a broken loop gives centimetres
+        # 0.6-0.9 mm. Measured unloaded 1.6x (0 ms) and 1.8x (200 ms): the stations' real-time start is in
+        # this short window; on a loaded or virtualised host (overruns in a quarter of the cycles) 3.3-6.5x;
+        # 8x leaves room for that, a broken loop gives centimetres
         delay_s = row["delay_ms"] * 1e-3
         ref = simulate(Scenario(delay_ms=row["delay_ms"], duration_s=end, warmup_s=max(0.0, start - delay_s)))
-        assert row["position_error_rms_m"] < 3.0 * ref.metrics["position_error_rms_m"], (row, ref.metrics)
+        assert row["position_error_rms_m"] < 8.0 * ref.metrics["position_error_rms_m"], (row, ref.metrics)
     assert zero["measured_delay_ms.p50"] < 5.0
     assert 200.0 <= two_hundred["measured_delay_ms.p50"] < 205.0
     assert 200.0 <= two_hundred["measured_delay_slave_to_master_ms.p50"] < 205.0
