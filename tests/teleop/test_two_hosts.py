@@ -144,7 +144,9 @@ def test_the_readme_secured_recipe_on_two_hosts_through_netem(two_hosts, tmp_pat
     assert shifted["clock_offset_ms"] == pytest.approx(m["clock_offset_ms"] + 2500.0, abs=1e-6)
     assert shifted["position_error_rms_m"] == pytest.approx(m["position_error_rms_m"], rel=1e-9)
     assert shifted["measured_delay_ms"]["p50"] == pytest.approx(m["measured_delay_ms"]["p50"], abs=1e-6)
-    assert m["measured_delay_ms"]["p50"] == pytest.approx(200.0, abs=3.0)
+    # one clock: never below T; above it the hosts' stacks and scheduling, measured up to 3.8 ms at p50 with
+    # four processes and two namespaces on a loaded 2-core VM
+    assert 200.0 <= m["measured_delay_ms"]["p50"] < 206.0
     assert m["position_error_rms_m"] < 5e-3
     assert m["counters"]["slave_drive_faults"] == 0
     for role in ("master", "slave"):
