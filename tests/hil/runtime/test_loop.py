@@ -112,8 +112,11 @@ def test_cycle_exception_propagates_and_restores_switch_interval() -> None:
 
     before = sys.getswitchinterval()
 
+    calls: list[int] = []
+
     def boom(k: int, d: int) -> None:
-        if k == 3:
+        calls.append(k)
+        if len(calls) == 4:  # the fourth cycle, whatever its k (k jumps over the deadlines an overrun skips)
             raise RuntimeError("boom")
 
     loop = CycleLoop(boom, rate_hz=1000.0, duration_s=5.0)
