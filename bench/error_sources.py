@@ -16,11 +16,12 @@ import math
 import numpy as np
 
 import teleop.engine as engine
+from hil.analysis.rendering import ideal_master_position
 from hil.config import with_overrides
 from hil.device.plant import _PlantDevice
 from hil.device.protocol import Feedback
 from hil.plant.operator import make_profile
-from hil.plant.world import MassSpringDamper, World
+from hil.plant.world import World
 from teleop.scenario import Scenario
 
 SAMPLED = {"controllers.paper.master.law": "sampled", "controllers.paper.slave.law": "sampled"}
@@ -61,19 +62,6 @@ class ExactDevice(_PlantDevice):
         self.world.advance(self._applied, self.period_s)
 
 
-def ideal_position(sc: Scenario, t: np.ndarray) -> np.ndarray:
-    """x_m (m) of (M_e + M_h) a + (B_e + B_h) v + (K_e + K_h) x = f_h*(t) on a 0.1 ms step, at times t (s)."""
-    h, e = sc.hand, sc.params.master.target
-    body = MassSpringDamper(h.mass_kg + e.mass_kg, h.damping_nspm + e.damping_nspm, h.stiffness_npm + e.stiffness_npm)
-    profile, step = make_profile(sc.operator), 1e-4
-    n = int(round(t[-1] / step)) + 1
-    xs = np.zeros(n + 1)
-    for i in range(n):
-        body.advance(profile.force_n((i + 0.5) * step), step)
-        xs[i + 1] = body.position_m
-    return np.interp(t, np.arange(n + 1) * step, xs)
-
-
 def run(sc: Scenario, label: str, device: tuple[int, bool] | None) -> dict:
     """One case: device None for the scenario's own, else (delay_periods, quantised) on an exact device."""
     original = engine._devices
@@ -92,7 +80,7 @@ def run(sc: Scenario, label: str, device: tuple[int, bool] | None) -> dict:
         engine._devices = original
     t = r.trace["t"]
     w = t >= sc.delay_ms * 1e-3 + sc.warmup_s
-    dev = r.trace["x_m"] - ideal_position(sc, t)
+    dev = r.trace["x_m"] - ideal_master_position(sc.hand, sc.params.master.target, make_profile(sc.operator), t)
     m = r.metrics
     return {
         "case": label, "stable": m["stable"], "e_p_rms_mm": round(m["position_error_rms_m"] * 1e3, 4),

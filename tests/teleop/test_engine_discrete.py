@@ -7,28 +7,15 @@ import random
 import numpy as np
 import pytest
 
+from hil.analysis.rendering import ideal_master_position
 from hil.config import with_overrides
 from hil.plant.operator import make_profile
-from hil.plant.world import Impedance, MassSpringDamper
+from hil.plant.world import Impedance
 from teleop.engine import simulate
 from teleop.scenario import Scenario
 
 DISCRETE = {"controllers.paper.master.law": "discrete", "controllers.paper.slave.law": "discrete"}
 SHORT = 9.0  # s: two pulse edges (4 s and 8 s) after the warmup
-
-
-def ideal_position(sc: Scenario, t: np.ndarray) -> np.ndarray:
-    """x_m (m) of the target impedance closed with the hand, (M_e + M_h) a + (B_e + B_h) v + (K_e + K_h) x =
-    f_h*(t), on a 0.1 ms step."""
-    h, e = sc.hand, sc.params.master.target
-    body = MassSpringDamper(h.mass_kg + e.mass_kg, h.damping_nspm + e.damping_nspm, h.stiffness_npm + e.stiffness_npm)
-    profile, step = make_profile(sc.operator), 1e-4
-    n = int(round(t[-1] / step)) + 1
-    xs = np.zeros(n + 1)
-    for i in range(n):
-        body.advance(profile.force_n((i + 0.5) * step), step)
-        xs[i + 1] = body.position_m
-    return np.interp(t, np.arange(n + 1) * step, xs)
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +38,9 @@ def test_master_renders_the_target_impedance_to_the_hand(runs):
     for law, r in runs.items():
         t = r.trace["t"]
         w = t >= 1.2
-        errors[law] = float(np.sqrt(np.mean((r.trace["x_m"] - ideal_position(r.scenario, t))[w] ** 2)))
+        sc = r.scenario
+        ideal = ideal_master_position(sc.hand, sc.params.master.target, make_profile(sc.operator), t)
+        errors[law] = float(np.sqrt(np.mean((r.trace["x_m"] - ideal)[w] ** 2)))
     assert errors["discrete"] <= 0.1e-3
     assert errors["discrete"] < errors["sampled"] / 2
 
