@@ -32,7 +32,7 @@ class MasterStationConfig:
     parameters, a `[controllers.<name>]` table each (both stations read the same tables)."""
 
     OTHER_KEYS: ClassVar[frozenset[str]] = frozenset({  # scenario keys the master station does not take
-        "delay_ms", "duration_s", "warmup_s", "paper", "paper_step_s", "draws",
+        "delay_ms", "duration_s", "warmup_s", "paper", "paper_step_s", "draws", "overruns",
         "slave_robot", "environment", "safe_hold", "slave_drive", "wall_m", "estimator",
     })  # fmt: skip
     MOVED_KEYS: ClassVar[dict[str, str]] = MOVED_SCHEME_KEYS

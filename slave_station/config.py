@@ -29,7 +29,7 @@ class SlaveStationConfig:
     parameters, a `[controllers.<name>]` table each (both stations read the same tables)."""
 
     OTHER_KEYS: ClassVar[frozenset[str]] = frozenset({  # scenario keys the slave station does not take
-        "delay_ms", "duration_s", "warmup_s", "paper", "paper_step_s", "draws", "operator",
+        "delay_ms", "duration_s", "warmup_s", "paper", "paper_step_s", "draws", "overruns", "operator",
         "master_device", "hand", "master_drive",
     })  # fmt: skip
     MOVED_KEYS: ClassVar[dict[str, str]] = MOVED_SCHEME_KEYS

@@ -58,6 +58,8 @@ def scalar_reason(sc: Scenario) -> str | None:
         return "the environment estimator is not batched"
     if sc.wall_m is not None:
         return "a wall is not batched"
+    if sc.overruns.fraction:
+        return "missed deadlines (overruns) are not batched"
     return None
 
 

@@ -20,6 +20,11 @@ within a period the master runs before the slave); impedance reports travel the 
 t = 0 the link was up and both sides at rest: until the first samples arrive each side sees the other
 at rest, and the slave starts tracking, not in its safe hold. `outages` (s) model a channel that
 carries nothing, both ways: the slave's watchdog then puts it in its safe hold, as a station's does.
+
+`overruns` models a loaded host (`teleop.overruns`): in a period a side skips, it neither reads, steps nor writes
+(no SYNC: its drive holds the latched torque, and the torque written last is latched a period later),
+publishes nothing (the peer keeps the newest sample), and its next cycle sees the longer step, as a
+station's cycle after an overrun does. The trace holds the side's last cycle's values over such a period.
 """
 
 from __future__ import annotations
@@ -88,6 +93,8 @@ def simulate(sc: Scenario, through_can: bool = False, outages: Sequence[tuple[fl
     (deterministic mode) on an in-process CAN bus instead of the sampled plant. outages: (start_s,
     duration_s) spans during which the channel carries nothing, either way.
     """
+    if through_can and sc.overruns.fraction:
+        raise ValueError("overruns: not through CAN (the emulated drives run on the SYNCs sent)")
     dt = sc.control_period_s
     steps = int(round(sc.duration_s / dt))
     delay_steps = int(round(sc.delay_ms * 1e-3 / dt))
@@ -103,29 +110,43 @@ def simulate(sc: Scenario, through_can: bool = False, outages: Sequence[tuple[fl
         to_slave: DelayLine[MasterSample, ImpedanceModel] = DelayLine(delay_steps, MASTER_AT_REST, spans)
         to_master: DelayLine[SlaveSample, ImpedanceModel] = DelayLine(max(delay_steps, 1), SLAVE_AT_REST, spans)
         watchdog_periods = sc.safe_hold.watchdog_s / dt
+        runs_m, runs_s = (sc.overruns.schedule(steps, sc.seed, side) for side in (0, 1))
+        row_m: tuple[float, ...] = ()
+        row_s: tuple[float, ...] = ()
         for k in range(steps):
             sd, estimate, _ = to_master.receive(k)
             if estimate is not None:
                 sd = sd._replace(estimate=estimate)
-            fb = master_dev.read()
-            xm, vm, fh = fb.position_m, fb.velocity_mps, fb.force_n
-            ms = master.step(k, xm, vm, fh, sd)
-            master_dev.write(ms.u_n)
-            cm = ms.command
-            to_slave.send(k, MasterSample(xm, vm, fh, cm.wave), ms.report)
+            if runs_m[k]:
+                fb = master_dev.read()
+                xm, vm, fh = fb.position_m, fb.velocity_mps, fb.force_n
+                ms = master.step(k, xm, vm, fh, sd)
+                master_dev.write(ms.u_n)
+                cm = ms.command
+                to_slave.send(k, MasterSample(xm, vm, fh, cm.wave), ms.report)
+                row_m = (xm, vm, fh, cm.u_n, cm.s, sd.x_s, sd.f_e, *_model(cm.target))
+            else:
+                master_dev.hold()
+                to_slave.skip(k)
             md, target, age = to_slave.receive(k)
             if target is not None:
                 md = md._replace(target=target)
-            fb = slave_dev.read()
-            xs, vs, fe = fb.position_m, fb.velocity_mps, fb.force_n
-            ss = slave.step(k, xs, vs, fe, md, age < watchdog_periods)
-            slave_dev.write(ss.u_n)
-            cs = ss.command
-            to_master.send(k, SlaveSample(xs, vs, fe, cs.wave), ss.report)
-            rows.append((
-                k * dt, xm, vm, fh, xs, vs, fe, cm.u_n, cs.u_n, cm.s, cs.s, md.x_m - xs, md.f_h - fe,
-                md.x_m, md.f_h, sd.x_s, sd.f_e, *_model(cm.target), *_model(ss.estimate), slave.hold.weight,
-            ))  # fmt: skip
+            if runs_s[k]:
+                fb = slave_dev.read()
+                xs, vs, fe = fb.position_m, fb.velocity_mps, fb.force_n
+                ss = slave.step(k, xs, vs, fe, md, age < watchdog_periods)
+                slave_dev.write(ss.u_n)
+                cs = ss.command
+                to_master.send(k, SlaveSample(xs, vs, fe, cs.wave), ss.report)
+                row_s = (xs, vs, fe, cs.u_n, cs.s, md.x_m - xs, md.f_h - fe, md.x_m, md.f_h,
+                         *_model(ss.estimate), slave.hold.weight)  # fmt: skip
+            else:
+                slave_dev.hold()
+                to_master.skip(k)
+            xm, vm, fh, um, s_m, xsd, fed, *target_m = row_m
+            xs, vs, fe, us, s_s, ep, ef, xmd, fhd, *est_s = row_s
+            rows.append((k * dt, xm, vm, fh, xs, vs, fe, um, us, s_m, s_s, ep, ef, xmd, fhd, xsd, fed, *target_m,
+                         *est_s))  # fmt: skip
             if not (abs(xm) < 1e3 and abs(xs) < 1e3):
                 reason = "position diverged beyond 1000 m"
                 break

@@ -27,6 +27,7 @@ from hil.runtime.safe_hold import SafeHoldParams
 from master_station.config import default_master_drive
 from slave_station.config import default_slave_drive
 from teleop.draws import DrawRanges
+from teleop.overruns import Overruns
 
 
 @dataclass(frozen=True)
@@ -36,7 +37,9 @@ class Scenario:
     estimator: the slave's online identification of the environment (off by default). controller: the
     bilateral scheme of both stations (an installed `teleop.controllers` plugin); controllers: the
     schemes' parameters, a `[controllers.<name>]` table each (`hil.control.params`). draws: the ranges
-    `teleop sweep --draws` draws the hand and the environment from (`teleop.draws`; not used by a run)."""
+    `teleop sweep --draws` draws the hand and the environment from (`teleop.draws`; not used by a run).
+    overruns: the missed deadlines of a loaded host, which the engine draws for each side from the seed
+    (`teleop.overruns`; none by default; the stations' own deadlines are real)."""
 
     MOVED_KEYS: ClassVar[dict[str, str]] = MOVED_SCHEME_KEYS
 
@@ -60,6 +63,7 @@ class Scenario:
     master_drive: DriveScaling = field(default_factory=default_master_drive)
     slave_drive: DriveScaling = field(default_factory=default_slave_drive)
     force_noise_std_n: float = 0.0
+    overruns: Overruns = field(default_factory=Overruns)
     draws: DrawRanges | None = None
 
     def __post_init__(self) -> None:
@@ -77,6 +81,8 @@ class Scenario:
         if self.seed < 0:
             raise ValueError(f"seed: must be >= 0, got {self.seed}")
         registry.get(self.controller)
+        if self.overruns.fraction and self.paper:
+            raise ValueError("overruns: not with paper (the paper's timing has no deadlines)")
         if not self.force_noise_std_n >= 0:
             raise ValueError(f"force_noise_std_n: must be >= 0, got {self.force_noise_std_n}")
         if self.wall_m is not None and not math.isfinite(self.wall_m):

@@ -67,6 +67,11 @@ class SampledPlant(_PlantDevice):
         self._pending = self.scaling.torque_permille(force_n)
         self.axis.advance(self.period_s)
 
+    def hold(self) -> None:
+        """A period without a cycle (a missed deadline, so no SYNC): nothing sampled or latched, the plant
+        advances with the latched torque held; the torque written last is latched at the next read."""
+        self.axis.advance(self.period_s)
+
     def disable(self) -> None:
         self.axis.torque_enabled = False
 
@@ -91,6 +96,10 @@ class IdealPlant(_PlantDevice):
     def write(self, force_n: float) -> None:
         self._applied = force_n
         self.world.advance(force_n, self.period_s)
+
+    def hold(self) -> None:
+        """A period without a cycle: the plant advances with the applied force held."""
+        self.world.advance(self._applied, self.period_s)
 
     def disable(self) -> None:
         self._applied = 0.0

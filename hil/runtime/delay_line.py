@@ -44,6 +44,10 @@ class DelayLine(Generic[S, R]):
         if report is not None:
             self._reports[k] = report
 
+    def skip(self, k: int) -> None:
+        """Send nothing in period k (the sender missed its deadline): the receiver keeps the newest sample."""
+        self._samples.append(None)
+
     def receive(self, k: int) -> tuple[S, R | None, int]:
         """What has arrived by period k: the newest sample, the newest report (None: none yet) and the
         periods since the newest sample arrived."""
