@@ -12,6 +12,8 @@ delay (`hil.control.discrete_params`):
   lambda from the mass bounds so that every true mass inside them keeps the sampled loop stable, and the
   sum (mu = `integral` lambda) takes out the steady s the mass mismatch would leave in the layer. The
   layer replaces eq. (24): `reaching.epsilon` and `reaching.boundary_layer` are not used.
+A step n periods long (after an overrun) divides the contraction per step by n, and the stretch n relaxes to 1
+with the time constant `recovery_s` (`hil.control.discrete_params.Stretch`), as the slave's layer does.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from __future__ import annotations
 import math
 from collections import deque
 
-from hil.control.discrete_params import robust_contraction
+from hil.control.discrete_params import Stretch, robust_contraction
 from hil.control.paper_master import MasterController, MasterControllerParams, MasterTerms
 from hil.control.scheme import SLAVE_AT_REST, SlaveSample
 
@@ -41,18 +43,18 @@ class DiscreteMasterController(MasterController):
         self._in_flight: deque[float] = deque(maxlen=self.params.discrete.delay_periods)
         self._flying_n = 0.0
         self._sum_s = 0.0  # sum of s^ over the periods inside the layer (m/s)
+        self._stretch = Stretch(self.dt_s, self.params.discrete.recovery_s)
 
     def predicted(self, s: float) -> float:
         """s^ (m/s): s once the reaching force in flight has acted on the nominal plant."""
         return s + self.dt_s * self._flying_n / self.m_hat
 
-    def reaching_force(self, s_hat: float, k: float, step_s: float | None = None) -> float:
-        """u_1 (N) of the discrete reaching law on the predicted s^ (m/s) with gain K_cm = k (m/s^2); step_s (s):
-        the step actually seen, when longer than the period (an overrun: the layer widens with it)."""
+    def reaching_force(self, s_hat: float, k: float, n: float = 1.0) -> float:
+        """u_1 (N) of the discrete reaching law on the predicted s^ (m/s) with gain K_cm = k (m/s^2), its layer
+        widened for steps n periods long."""
         law = self.params.reaching
         bound = k * (1.0 + abs(law.term(s_hat) - law.switch(s_hat))) if law.fast else k
-        h = self.dt_s if step_s is None or step_s < self.dt_s else step_s
-        linear = (self.contraction * s_hat + self.integral * (self._sum_s + s_hat)) / h
+        linear = (self.contraction * s_hat + self.integral * (self._sum_s + s_hat)) / (n * self.dt_s)
         if abs(linear) < bound:  # inside the layer: integrate (outside, the integral is held)
             self._sum_s += s_hat
             return -self.m_hat * linear
@@ -68,7 +70,7 @@ class DiscreteMasterController(MasterController):
         k = self.gain(x, v, f_h)
         u0 = self.equivalent(x, v, f_h)
         s_hat = self.predicted(s)
-        u1 = self.reaching_force(s_hat, k, dt_s)
+        u1 = self.reaching_force(s_hat, k, self._stretch.update(dt_s))
         if self._in_flight.maxlen:
             if len(self._in_flight) == self._in_flight.maxlen:
                 self._flying_n -= self._in_flight[0]

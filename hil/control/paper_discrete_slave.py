@@ -15,6 +15,10 @@ two changes for a loop sampled every dt with `delay_periods` of actuation delay
       eps = K_cs max(dt^2 / bandwidth^2, beta gamma |de|^(gamma-1) dt / velocity_gain).
   Outside it the force is the paper's (the reaching condition holds as in continuous time). The layer
   replaces eq. (24): `reaching.epsilon` and `reaching.boundary_layer` are not used.
+A step n periods long (after an overrun) stretches the layer as a period n dt would (n^2 and n), and it
+stays stretched, relaxing to 1 with the time constant `recovery_s` (`hil.control.discrete_params.Stretch`):
+a loaded host's stalls come in bursts, and a layer thin again right after one was measured to let the slave
+fall into a limit cycle.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from __future__ import annotations
 import math
 from collections import deque
 
+from hil.control.discrete_params import Stretch
 from hil.control.paper_slave import SlaveController, SlaveControllerParams, SlaveTerms
 from hil.control.scheme import Command, ImpedanceModel, SlaveInput
 
@@ -41,6 +46,7 @@ class DiscreteSlaveController(SlaveController):
         self._in_flight: deque[float] = deque(maxlen=d.delay_periods)
         self._a_m_prev: float | None = None
         self._acc_lead = d.acceleration_lead
+        self._stretch = Stretch(dt_s, d.recovery_s)
 
     def step(self, inp: SlaveInput) -> Command:
         """One control period (the law of `hil.control.scheme.SlaveLaw`)."""
@@ -48,11 +54,9 @@ class DiscreteSlaveController(SlaveController):
         c = self.terms(inp.x_s, inp.dx_s, inp.f_e, m.x_m, m.dx_m, m.f_h, master_target=m.target, dt_s=inp.dt_s)
         return Command(c.u_n, c.s)
 
-    def boundary_layer(self, k: float, de: float, step_s: float | None = None) -> float:
-        """eps (m) for the gain K_cs = k (m/s^2) and the error rate de (m/s); step_s (s): the step actually seen,
-        when longer than the period (an overrun: the layer widens with it)."""
+    def boundary_layer(self, k: float, de: float, n: float = 1.0) -> float:
+        """eps (m) for the gain K_cs = k (m/s^2) and the error rate de (m/s), widened for steps n periods long."""
         p = self.params
-        n = 1.0 if step_s is None or step_s <= self.dt_s else step_s / self.dt_s
         return k * max(n * n * self._eps_position, n * self._eps_velocity * abs(de) ** (p.gamma - 1.0))
 
     def terms(
@@ -78,7 +82,7 @@ class DiscreteSlaveController(SlaveController):
         s = self.sliding_variable(e, de)
         u0 = self.m_hat * (self._c * math.copysign(abs(de) ** (2.0 - p.gamma), de) + a_m) + self.b_hat * v_s + f_e
         k = self.gain(a_m, v_s, de)
-        eps = self.boundary_layer(k, de, dt_s)
+        eps = self.boundary_layer(k, de, self._stretch.update(dt_s))
         w = s / eps
         w = 1.0 if w >= 1.0 else -1.0 if w <= -1.0 else w
         if p.reaching.fast:

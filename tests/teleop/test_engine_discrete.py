@@ -12,6 +12,7 @@ from hil.config import with_overrides
 from hil.plant.operator import make_profile
 from hil.plant.world import Impedance
 from teleop.engine import simulate
+from teleop.overruns import Overruns
 from teleop.scenario import Scenario
 
 DISCRETE = {"controllers.paper.master.law": "discrete", "controllers.paper.slave.law": "discrete"}
@@ -61,3 +62,19 @@ def test_stable_for_random_true_plants_inside_the_bounds():
         m = simulate(sc).metrics
         assert m["stable"], (sc.master_device, sc.slave_robot, m.get("unstable_reason"))
         assert m["position_error_rms_m"] < 0.5e-3
+
+
+def test_on_a_loaded_host_the_recovery_keeps_it_better_than_the_sampled_law():
+    """35 % of each side's cycles overrun, skipping 2.3 deadlines on average (a loaded 2-core VM's stations
+    measured 17-35 % and 1.7-2.3); seed 1 draws a stall of 19 periods at 7.4 s. Without its recovery the
+    layer is thin again right after each stall and the slave falls into a limit cycle; with it (0.1 s) both
+    errors stay below the plain sampled law's in the same case."""
+    sc = Scenario(delay_ms=200.0, duration_s=SHORT, seed=1, overruns=Overruns(0.35, 2.3))
+    sampled = simulate(sc).metrics
+    discrete = simulate(with_overrides(sc, DISCRETE)).metrics
+    no_recovery = {f"controllers.paper.{side}.discrete.recovery_s": 0.0 for side in ("master", "slave")}
+    bare = simulate(with_overrides(sc, {**DISCRETE, **no_recovery})).metrics
+    assert bare["position_error_rms_m"] > 5 * sampled["position_error_rms_m"]  # measured 9x
+    assert discrete["stable"]
+    assert discrete["position_error_rms_m"] < sampled["position_error_rms_m"]
+    assert discrete["force_error_rms_n"] < sampled["force_error_rms_n"]

@@ -4,17 +4,31 @@ master's contraction (the sampled sliding-variable loop stays stable for every t
 import numpy as np
 import pytest
 
-from hil.control.discrete_params import DiscreteMasterParams, DiscreteSlaveParams, robust_contraction
+from hil.control.discrete_params import DiscreteMasterParams, DiscreteSlaveParams, Stretch, robust_contraction
 from hil.control.paper_master import MasterControllerParams
 from hil.control.paper_slave import SlaveControllerParams
 
 
 def test_defaults_are_pinned():
     assert MasterControllerParams().law == "sampled" and SlaveControllerParams().law == "sampled"
-    assert DiscreteMasterParams() == DiscreteMasterParams(delay_periods=1, contraction=0.0, margin=0.5, integral=0.1)
-    assert DiscreteSlaveParams() == DiscreteSlaveParams(
-        delay_periods=1, bandwidth=0.1, velocity_gain=0.1, acceleration_lead=0.5
+    assert DiscreteMasterParams() == DiscreteMasterParams(
+        delay_periods=1, contraction=0.0, margin=0.5, integral=0.1, recovery_s=0.1
     )
+    assert DiscreteSlaveParams() == DiscreteSlaveParams(
+        delay_periods=1, bandwidth=0.1, velocity_gain=0.1, acceleration_lead=0.5, recovery_s=0.1
+    )
+
+
+def test_the_stretch_follows_an_overrun_and_relaxes_with_the_recovery_time():
+    st = Stretch(1e-3, 0.1)
+    assert st.update(None) == 1.0 and st.update(0.5e-3) == 1.0  # a short step is not stretched
+    assert st.update(4e-3) == pytest.approx(4.0)
+    n = [st.update(1e-3) for _ in range(100)]  # 0.1 s of on-time steps: 1 + 3 exp(-t / 0.1 s)
+    assert n[-1] == pytest.approx(1.0 + 3.0 * np.exp(-1.0), rel=1e-9)
+    assert all(a > b for a, b in zip(n, n[1:], strict=False))
+    assert st.update(2e-3) == pytest.approx(1.0 + (n[-1] - 1.0) * np.exp(-0.02))  # 2.08: above the step's 2
+    once = Stretch(1e-3, 0.0)  # no recovery: only the long step itself
+    assert once.update(3e-3) == 3.0 and once.update(1e-3) == 1.0
 
 
 def test_robust_contraction_from_the_mass_bounds():
@@ -36,6 +50,8 @@ def test_robust_contraction_from_the_mass_bounds():
         (lambda: DiscreteSlaveParams(bandwidth=0.0).check("d"), "d.bandwidth"),
         (lambda: DiscreteSlaveParams(velocity_gain=3.0).check("d"), "d.velocity_gain"),
         (lambda: DiscreteSlaveParams(acceleration_lead=-1.0).check("d"), "d.acceleration_lead"),
+        (lambda: DiscreteSlaveParams(recovery_s=-0.1).check("d"), "d.recovery_s"),
+        (lambda: DiscreteMasterParams(recovery_s=-1.0).check("d"), "d.recovery_s"),
         (lambda: SlaveControllerParams(law=""), "law: must be one of"),
     ],
 )

@@ -69,4 +69,4 @@ def test_s_goes_to_zero_on_a_free_device_with_a_period_of_actuation_delay(mass_k
 
 def test_an_overrun_lowers_the_gain_inside_the_layer():
     c, late = controller(delay_periods=0, integral=0.0), controller(delay_periods=0, integral=0.0)
-    assert late.reaching_force(1e-3, 6.0, 4 * DT) == pytest.approx(c.reaching_force(1e-3, 6.0) / 4)
+    assert late.reaching_force(1e-3, 6.0, 4.0) == pytest.approx(c.reaching_force(1e-3, 6.0) / 4)

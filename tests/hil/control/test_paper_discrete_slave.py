@@ -54,5 +54,9 @@ def test_the_acceleration_is_extrapolated_from_its_last_two_samples():
 
 def test_the_layer_widens_with_an_overrun():
     c = controller()
-    assert c.boundary_layer(2.0, 0.0, 3 * DT) == pytest.approx(9 * c.boundary_layer(2.0, 0.0))
-    assert c.boundary_layer(2.0, 0.0, 0.5 * DT) == pytest.approx(c.boundary_layer(2.0, 0.0))
+    assert c.boundary_layer(2.0, 0.0, 3.0) == pytest.approx(9 * c.boundary_layer(2.0, 0.0))
+    args = (0.0, 0.0, 0.0, 1e-4, 0.0, 0.0)  # inside the layer: u1 = M_hat K s / eps
+    on_time = controller().terms(*args)
+    late = c.terms(*args, dt_s=3 * DT)  # a step of 3 periods: the layer of n = 3
+    assert late.u1_n == pytest.approx(c.m_hat * late.k_c * late.s / c.boundary_layer(late.k_c, late.de, 3.0))
+    assert abs(late.u1_n) < abs(on_time.u1_n) / 2.9
