@@ -75,6 +75,9 @@ def register(sub: Any) -> None:
     p.add_argument("--resume", metavar="DIR", help="continue the sweep in DIR, or the partial one a killed sweep "
                    "left in DIR.tmp-*: run only the cases not done")  # fmt: skip
     p.add_argument("--workers", type=positive_int, default=2, help="sim: worker processes (2)")
+    p.add_argument("--cluster", type=cluster_address, metavar="ADDRESS",
+                   help="sim: run the cases on a Dask cluster: its scheduler's tcp://HOST:PORT, or local:N for N "
+                   "worker processes here (needs teleop-hil[cluster]; --workers is then the cluster's)")  # fmt: skip
     p.add_argument("--engine", choices=("auto", "scalar"), default="auto",
                    help="sim: auto batches the cases it can (numpy lockstep, the same metrics; the others run alone), "
                    "scalar runs each case alone (auto)")  # fmt: skip
@@ -99,6 +102,25 @@ def map_metric(text: str) -> str:
     if text not in MAP_METRICS:
         raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {', '.join(MAP_METRICS)})")
     return text
+
+
+def cluster_address(text: str) -> str:
+    """A Dask scheduler's address (tcp://HOST:PORT, tls://HOST:PORT) or local:N (N worker processes here)."""
+    if re.fullmatch(r"(tcp|tls)://\S+:\d+", text) or re.fullmatch(r"local:[1-9]\d*", text):
+        return text
+    raise argparse.ArgumentTypeError(f"expected tcp://HOST:PORT or local:N (N >= 1), got {text!r}")
+
+
+def _connect(address: str) -> Any:
+    """The `teleop.sweep_cluster.Cluster` of --cluster (imported here: `distributed` is an optional extra)."""
+    try:
+        from teleop.sweep_cluster import Cluster
+    except ModuleNotFoundError as exc:
+        if exc.name is None or exc.name.split(".")[0] not in ("distributed", "dask"):
+            raise
+        raise UsageError(f"--cluster needs the distributed package: pip install 'teleop-hil[cluster]' ({exc})") \
+            from None
+    return Cluster(address)
 
 
 def code_version() -> str:
@@ -275,60 +297,71 @@ def run(args: argparse.Namespace) -> int:
         out = _destination(args.out)
     if args.rerun_connect and spec["mode"] != "hil":
         raise UsageError("--rerun-connect: the live view is of the stations (--mode hil)")
+    if args.cluster and spec["mode"] == "hil":
+        raise UsageError("--cluster: a hil sweep runs its cases on this host's stations (--mode sim only)")
+    if args.cluster and args.keep_traces:
+        raise UsageError("--keep-traces: not with --cluster (the traces would stay on the workers' machines)")
     try:
         cases = build_cases(spec["mode"], base, spec["delays_ms"], spec["params"], spec.get("draws"))
     except GridError as exc:
         raise UsageError(str(exc)) from None
     args.map_axes = map_axes(args.map, spec) if spec.get("draws") is None else None
-    if in_place:
-        tmp = src
-    else:
-        try:
-            out.parent.mkdir(parents=True, exist_ok=True)
-            tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.tmp-", dir=out.parent))
-            umask = os.umask(0)
-            os.umask(umask)
-            tmp.chmod(0o777 & ~umask)  # mkdtemp makes it private; the sweep directory is an ordinary one
-        except OSError as exc:
-            raise UsageError(f"cannot create --out {out}: {exc.strerror}") from None
-    with contextlib.ExitStack() as held:
-        try:  # released when the sweep ends, however it ends: a partial sweep that nobody holds was killed
-            held.enter_context(writing(tmp))
-        except InUse:
-            raise UsageError(f"--resume {args.resume}: another sweep is running in {tmp}") from None
-        return _sweep(args, spec, base, cases, old_rows, src, tmp, out)
+    # the cluster first: a scheduler that cannot be reached leaves no sweep directory behind
+    with _connect(args.cluster) if args.cluster else contextlib.nullcontext() as cluster:
+        if in_place:
+            tmp = src
+        else:
+            try:
+                out.parent.mkdir(parents=True, exist_ok=True)
+                tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.tmp-", dir=out.parent))
+                umask = os.umask(0)
+                os.umask(umask)
+                tmp.chmod(0o777 & ~umask)  # mkdtemp makes it private; the sweep directory is an ordinary one
+            except OSError as exc:
+                raise UsageError(f"cannot create --out {out}: {exc.strerror}") from None
+        with contextlib.ExitStack() as held:
+            try:  # released when the sweep ends, however it ends: a partial sweep that nobody holds was killed
+                held.enter_context(writing(tmp))
+            except InUse:
+                raise UsageError(f"--resume {args.resume}: another sweep is running in {tmp}") from None
+            return _sweep(args, spec, base, cases, old_rows, src, tmp, out, cluster)
 
 
 def _work(
-    args: argparse.Namespace, mode: str, todo: list[Case], workers: int
-) -> tuple[list[list[Case]], Any, dict[str, int]]:
-    """The units of work, their unit runner and the engine's split (cases batched, cases scalar)."""
+    args: argparse.Namespace, mode: str, todo: list[Case], cases_dir: Path, workers: int
+) -> tuple[list[list[Case]], Any, dict[str, int], bool]:
+    """The units of work, their unit runner, the engine's split (cases batched, cases scalar) and whether this
+    process writes the cases' files (the runner only computes) or the runner does (on this host)."""
     from teleop.batch_engine import plan
     from teleop.sweep_runners import one_case, sim_batch, sim_case
 
     if mode == "hil":
         from teleop.sweep_hil import hil_case  # zenoh and the stations' analysis: only for a hil sweep
 
-        runner = functools.partial(one_case, functools.partial(hil_case, rerun_connect=args.rerun_connect))
-        return [[c] for c in todo], runner, {"batched": 0, "scalar": len(todo)}
-    if args.engine == "scalar" or args.keep_traces:  # traces: the scalar engine keeps them
-        runner = functools.partial(one_case, functools.partial(sim_case, keep_traces=args.keep_traces))
-        return [[c] for c in todo], runner, {"batched": 0, "scalar": len(todo)}
+        runner = functools.partial(one_case, functools.partial(hil_case, rerun_connect=args.rerun_connect), cases_dir)
+        return [[c] for c in todo], runner, {"batched": 0, "scalar": len(todo)}, False
+    if args.keep_traces:  # traces: the scalar engine keeps them, in the run directory of `teleop simulate`
+        runner = functools.partial(one_case, functools.partial(sim_case, keep_traces=True), cases_dir)
+        return [[c] for c in todo], runner, {"batched": 0, "scalar": len(todo)}, False
+    if args.engine == "scalar":  # sim_batch runs a unit of one case in the scalar engine
+        return [[c] for c in todo], sim_batch, {"batched": 0, "scalar": len(todo)}, True
     # lockstep chunks: about 4 per worker and group at least (a Ctrl-C keeps the chunks done), the scalar cases alone
     units = [[todo[i] for i in u] for u in plan([c.scenario for c in todo], parts=4 * workers)]
     scalar = sum(len(u) == 1 for u in units)  # a unit of one case runs in the scalar engine
-    return units, sim_batch, {"batched": len(todo) - scalar, "scalar": scalar}
+    return units, sim_batch, {"batched": len(todo) - scalar, "scalar": scalar}, True
 
 
 def _sweep(
     args: argparse.Namespace, spec: dict[str, Any], base: Scenario, cases: list[Case],
-    old_rows: dict[str, dict[str, Any]], src: Path | None, tmp: Path, out: Path,
+    old_rows: dict[str, dict[str, Any]], src: Path | None, tmp: Path, out: Path, cluster: Any,
 ) -> int:  # fmt: skip
-    from teleop.sweep_runners import run_units  # the engine (numpy, python-can): not for the parser
+    """Run the cases not done (on `cluster`, a `teleop.sweep_cluster.Cluster`, if not None) into tmp, then publish
+    it as out."""
+    from teleop.sweep_runners import run_units, write_case  # the engine (numpy, python-can): not for the parser
 
     mode = spec["mode"]
     spec = {**spec, "code_version": code_version(), "cases": len(cases)}
-    workers = 1 if mode == "hil" else args.workers
+    workers = 1 if mode == "hil" else cluster.threads if cluster is not None else args.workers
     draws = spec.get("draws")
     names = ["delay_ms", *(["draw"] if draws is not None else []), *spec["params"]]
     header = {"mode": mode, "code_version": spec["code_version"], "parameters": names}
@@ -352,7 +385,7 @@ def _sweep(
             todo.append(case)
             if (tmp / "cases" / case.case_id).exists():  # what a killed run of the case left (resumed in place)
                 shutil.rmtree(tmp / "cases" / case.case_id)
-    units, runner, engine = _work(args, mode, todo, workers)
+    units, runner, engine, write_here = _work(args, mode, todo, tmp / "cases", workers)
     spec["engine"] = engine
     (tmp / "cases").mkdir(exist_ok=True)
     write_text(tmp / "scenario.toml", to_toml(base))  # atomic: a kill leaves a partial sweep --resume reads
@@ -369,6 +402,8 @@ def _sweep(
 
     def on_done(case: Case, outcome: Outcome) -> None:
         metrics, failure = outcome
+        if write_here:
+            write_case(case, tmp / "cases" / case.case_id, metrics)
         row = case_row(case.case_id, {**case.params, **case.drawn}, metrics, failure)
         row["code_version"] = spec["code_version"]  # a resumed sweep may mix versions: each row says which
         rows[case.case_id] = row
@@ -385,7 +420,10 @@ def _sweep(
     interrupted = False
     try:
         with progress.ticking():
-            run_units(units, runner, tmp / "cases", workers, on_done, save)
+            if cluster is not None:
+                cluster.run_units(units, runner, on_done, save)
+            else:
+                run_units(units, runner, workers, on_done, save)
     except KeyboardInterrupt:
         interrupted = True
         sys.stderr.write("\nteleop sweep: interrupted; writing the cases done so far\n")
