@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import queue
+import signal
 import sys
 import time
 import uuid
@@ -76,26 +78,42 @@ class Cluster:
         self._token = "teleop-" + hashlib.sha1(json.dumps(self._ours, sort_keys=True).encode()).hexdigest()[:16]
         self._checked: set[str] = set()
         self._accepted: dict[str, int] = {}  # address: threads
-        if address.startswith("local:"):
-            n = int(address.removeprefix("local:"))
-            self._local = distributed.LocalCluster(
-                n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
-            )
-            self.client = distributed.Client(self._local, set_as_default=False)  # its workers have started
-        else:
-            try:
-                self.client = distributed.Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
-            except (OSError, ValueError) as exc:  # unreachable (TimeoutError is an OSError), or not an address
-                raise UsageError(f"--cluster {address}: cannot reach the scheduler ({exc})") from None
-            try:
-                self.client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)
-            except TimeoutError:
-                self.close()
-                raise UsageError(f"--cluster {address}: the scheduler has no worker") from None
-        self._check_new()
-        if not self._accepted:
+        self.client: distributed.Client | None = None
+        try:
+            self._connect()
+            self._check_new()
+            if not self._accepted:
+                raise UsageError(
+                    f"--cluster {address}: no worker runs this sweep's version ({len(self._checked)} refused)"
+                )
+        except BaseException:  # a usage error, Ctrl-C while a local cluster starts: close what was opened
             self.close()
-            raise UsageError(f"--cluster {address}: no worker runs this sweep's version ({len(self._checked)} refused)")
+            raise
+
+    def _connect(self) -> None:
+        """The client, of the local cluster it starts (`local:N`) or of the scheduler at the address, which must
+        have a worker within CONNECT_TIMEOUT_S."""
+        if self.address.startswith("local:"):
+            n = int(self.address.removeprefix("local:"))
+            # its worker processes inherit SIGINT ignored: a Ctrl-C in the terminal is the sweep's, which closes them
+            default = signal.signal(signal.SIGINT, signal.SIG_IGN)
+            try:
+                self._local = distributed.LocalCluster(
+                    n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
+                    silence_logs=logging.ERROR,  # not its warnings about the tasks a Ctrl-C cancels
+                )
+            finally:
+                signal.signal(signal.SIGINT, default)
+            self.client = distributed.Client(self._local, set_as_default=False)  # its workers have started
+            return
+        try:
+            self.client = distributed.Client(self.address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+        except (OSError, ValueError) as exc:  # unreachable (TimeoutError is an OSError), or not an address
+            raise UsageError(f"--cluster {self.address}: cannot reach the scheduler ({exc})") from None
+        try:
+            self.client.wait_for_workers(1, timeout=CONNECT_TIMEOUT_S)
+        except TimeoutError:
+            raise UsageError(f"--cluster {self.address}: the scheduler has no worker") from None
 
     def __enter__(self) -> Cluster:
         return self
@@ -104,7 +122,8 @@ class Cluster:
         self.close()
 
     def close(self) -> None:
-        self.client.close()
+        if self.client is not None:
+            self.client.close()
         if self._local is not None:
             self._local.close()
 
@@ -164,7 +183,7 @@ class Cluster:
                 try:
                     outcomes = future.result()
                 except Exception as exc:  # e.g. KilledWorker: the unit's workers kept dying; its cases failed
-                    outcomes = [(None, f"worker failed: {type(exc).__name__}: {exc}")] * len(unit)
+                    outcomes = [(None, f"task failed: {type(exc).__name__}: {exc}")] * len(unit)
                 for case, outcome in zip(unit, outcomes, strict=True):
                     if case.case_id not in reported:  # a future finishes once; a case is reported once anyway
                         reported.add(case.case_id)

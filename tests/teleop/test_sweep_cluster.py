@@ -284,3 +284,13 @@ def test_cluster_usage_errors_are_one_line(tmp_path, capsys, args, message):
     assert code == 2 and len(lines) == 1 and message in lines[0], lines
     assert time.monotonic() - t0 < 15.0  # an unreachable scheduler: a few seconds, not forever
     assert not list(tmp_path.iterdir())
+
+
+def test_without_distributed_cluster_says_what_to_install(tmp_path, capsys, monkeypatch):
+    monkeypatch.delitem(sys.modules, "teleop.sweep_cluster")
+    monkeypatch.setitem(sys.modules, "distributed", None)  # `import distributed` fails as if it were not installed
+    code = main(["sweep", "--delays-ms", "0", "--duration", "2", "--out", str(tmp_path / "sw"), "--cluster", "local:2"])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, lines
+    assert "--cluster needs the distributed package: pip install 'teleop-hil[cluster]'" in lines[0]
+    assert not list(tmp_path.iterdir())
