@@ -15,6 +15,7 @@ reported once. This module is imported only for --cluster: it imports `distribut
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import logging
 import queue
@@ -132,12 +133,13 @@ class Cluster:
         """Threads of the accepted workers (each runs a task at a time)."""
         return sum(self._accepted.values())
 
-    def _check_new(self) -> None:
-        """Check the workers not checked yet: accept those with the sweep's versions, name the others on stderr."""
+    def _check_new(self) -> bool:
+        """Check the workers not checked yet: accept those with the sweep's versions, name the others on stderr.
+        Whether it accepted one."""
         workers = self.client.scheduler_info(n_workers=-1)["workers"]
         new = [w for w in workers if w not in self._checked]
         if not new:
-            return
+            return False
         found = self.client.run(_check, self._ours, self._token, workers=new, on_error="return")
         for worker in new:
             self._checked.add(worker)
@@ -150,6 +152,7 @@ class Cluster:
                 why = f"{type(theirs).__name__}: {theirs}" if isinstance(theirs, BaseException) else "no answer"
                 sys.stderr.write(f"teleop sweep: refused worker {worker}: {why}, this sweep teleop-hil "
                                  f"{self._ours['teleop-hil']}\n")  # fmt: skip
+        return any(w in self._accepted for w in new)
 
     def run_units(
         self, units: list[list[Case]], runner: UnitRunner, on_done: Callable[[Case, Outcome], None],
@@ -159,37 +162,55 @@ class Cluster:
         unit's task finishes (each case once), then after_unit(). Ctrl-C cancels the tasks not finished."""
         finished: queue.Queue[distributed.Future] = queue.Queue()
         run_id = uuid.uuid4().hex[:12]  # unique keys: equal units of two sweeps are two tasks
-        futures: dict[str, tuple[distributed.Future, list[Case]]] = {}
-        for i, unit in enumerate(units):
-            future = self.client.submit(runner, unit, key=f"teleop-sweep-{run_id}-{i}", resources={self._token: 1})
-            futures[future.key] = (future, unit)
+        numbers = itertools.count()
+        tasks: dict[str, tuple[distributed.Future, list[Case]]] = {}  # the unfinished ones, by key
+
+        def submit(unit: list[Case]) -> None:
+            key = f"teleop-sweep-{run_id}-{next(numbers)}"
+            future = self.client.submit(runner, unit, key=key, resources={self._token: 1})
+            tasks[key] = (future, unit)
             future.add_done_callback(finished.put)
+
+        for unit in units:
+            submit(unit)
         reported: set[str] = set()
         next_check = time.monotonic() + JOIN_CHECK_S
         try:
-            left = len(futures)
-            while left:
+            while tasks:
                 try:
                     future = finished.get(timeout=max(0.0, next_check - time.monotonic()))
                 except queue.Empty:
                     future = None
                 if time.monotonic() >= next_check:
-                    self._check_new()
+                    if self._check_new():
+                        self._submit_unplaced_again(tasks, submit)
                     next_check = time.monotonic() + JOIN_CHECK_S
-                if future is None:
+                if future is None or future.key not in tasks:  # nothing yet, or a task submitted again since
                     continue
-                left -= 1
-                unit = futures[future.key][1]
+                unit = tasks.pop(future.key)[1]
                 try:
                     outcomes = future.result()
                 except Exception as exc:  # e.g. KilledWorker: the unit's workers kept dying; its cases failed
                     outcomes = [(None, f"task failed: {type(exc).__name__}: {exc}")] * len(unit)
                 for case, outcome in zip(unit, outcomes, strict=True):
-                    if case.case_id not in reported:  # a future finishes once; a case is reported once anyway
+                    if case.case_id not in reported:  # a task finishes once; a case is reported once anyway
                         reported.add(case.case_id)
                         on_done(case, outcome)
                 if after_unit is not None:
                     after_unit()
         except KeyboardInterrupt:
-            self.client.cancel([f for f, _ in futures.values()])
+            self.client.cancel([f for f, _ in tasks.values()])
             raise
+
+    def _submit_unplaced_again(
+        self, tasks: dict[str, tuple[distributed.Future, list[Case]]], submit: Callable[[list[Case]], None]
+    ) -> None:
+        """Submit again, in place of the old ones, the unfinished tasks no worker holds: those left without a worker
+        when every accepted worker was lost, which the scheduler does not give to a worker accepted later (it gets
+        the resource after it joined). One placed meanwhile, or just finished, then runs twice, reported once."""
+        placed = {key for keys in self.client.processing().values() for key in keys}
+        unplaced = [key for key, (future, _) in tasks.items() if key not in placed and future.status == "pending"]
+        for key in unplaced:
+            future, unit = tasks.pop(key)
+            future.cancel()
+            submit(unit)

@@ -158,27 +158,28 @@ def test_a_cluster_gives_the_rows_and_files_of_a_local_run(tmp_path, cluster_of)
         assert all(n > 0 for n in client.run(lambda dask_worker: dask_worker.state.executed_count).values())
 
 
-def test_a_worker_killed_mid_sweep_loses_no_case_and_repeats_none(tmp_path, cluster_of):
-    cluster = cluster_of(env_with(), env_with())
-    out = tmp_path / "sw"
-    grid = ["--delays-ms", "0:110:10", "--duration", "4", "--engine", "scalar", "--no-plots"]  # a task per case
+def kill_mid_sweep(cluster: DaskCluster, out: Path, victim: str, then=lambda: None) -> tuple[str, str]:
+    """Run a sweep of 12 cases, a task each, on the cluster; once a case is done and the worker named `victim` has
+    tasks, kill -9 it and call then(); the sweep's stdout and stderr, once it succeeded with every case once."""
+    grid = ["--delays-ms", "0:110:10", "--duration", "4", "--engine", "scalar", "--no-plots"]
     proc = subprocess.Popen([sys.executable, "-m", "teleop", "sweep", *grid, "--cluster", cluster.address,
                              "--out", str(out)], env=env_with(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)  # fmt: skip
     try:
         with distributed.Client(cluster.address, set_as_default=False) as client:
             workers = client.scheduler_info()["workers"]
-            victim = next(address for address, w in workers.items() if w["name"] == "w1")
+            address = next(a for a, w in workers.items() if w["name"] == victim)
 
             def one_done_and_victim_busy() -> bool:
                 done = 0
-                for partial in tmp_path.glob("sw.tmp-*/results.json"):  # written at the start, then as cases end
-                    with contextlib.suppress(OSError, ValueError):
+                for partial in out.parent.glob(f"{out.name}.tmp-*/results.json"):  # written at the start, then
+                    with contextlib.suppress(OSError, ValueError):  # as cases end
                         done = sum(r["status"] == "ok" for r in json.loads(partial.read_text())["rows"])
-                return done >= 1 and bool(client.processing().get(victim))
+                return done >= 1 and bool(client.processing().get(address))
 
-            wait_until(one_done_and_victim_busy, "a case done and tasks on w1")
-            os.kill(cluster.workers[1].pid, signal.SIGKILL)
+            wait_until(one_done_and_victim_busy, f"a case done and tasks on {victim}")
+            os.kill(cluster.workers[int(victim[1:])].pid, signal.SIGKILL)
+            then()
         stdout, stderr = proc.communicate(timeout=180)
     finally:
         stop(proc)
@@ -188,6 +189,14 @@ def test_a_worker_killed_mid_sweep_loses_no_case_and_repeats_none(tmp_path, clus
     rows = rows_by_case(out)
     assert len(rows) == 12 and all(r["status"] == "ok" for r in rows.values())
     assert all((out / "cases" / c / "metrics.json").is_file() for c in rows)
+    return stdout, stderr
+
+
+def test_a_worker_killed_mid_sweep_loses_no_case_and_repeats_none(tmp_path, cluster_of):
+    cluster = cluster_of(env_with(), env_with())
+    kill_mid_sweep(cluster, tmp_path / "sw", "w1")
+    # the last worker killed: its tasks wait for a worker, and one that joins then takes them
+    kill_mid_sweep(cluster, tmp_path / "sw2", "w0", lambda: cluster.add_worker(env_with(), "w2"))
 
 
 def plugin_copy(tmp: Path, version: str) -> Path:
