@@ -3,6 +3,7 @@
 `--mode sim` runs each case in the offline engine, in `--workers` processes (2: both cores): by default
 the batched engine (`teleop.batch_engine`: the cases it can batch in lockstep chunks, the others in the
 scalar engine; `--engine scalar`, and `--keep-traces`, run every case in the scalar engine alone);
+`--cluster` runs them as the tasks of a Dask cluster instead (`teleop.sweep_cluster`; this process writes the files);
 `--mode hil` runs each case on the real stations through netem, serially, restarting netem and both
 stations for every case (no state carries over from one case to the next), with `--settle` seconds
 after the first master data excluded from the metrics (the scenario's warmup).
