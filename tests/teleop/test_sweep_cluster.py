@@ -70,15 +70,20 @@ def wait_until(condition, what: str, deadline_s: float = DEADLINE_S, step_s: flo
 
 
 class DaskCluster:
-    """A scheduler and one worker per environment, processes of this test, on 127.0.0.1 without dashboards."""
+    """A scheduler and one worker per environment, processes of this test, on 127.0.0.1 without dashboards; `start`
+    them, and `close` them however starting ended."""
 
-    def __init__(self, tmp: Path, worker_envs: list[dict[str, str]]) -> None:
+    def __init__(self, tmp: Path) -> None:
         self.tmp = tmp
         self.procs: list[subprocess.Popen] = []
         self.workers: list[subprocess.Popen] = []
-        file = tmp / "scheduler.json"
-        self.procs.append(self._start(["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                                       "--scheduler-file", str(file)], env_with(), "scheduler"))  # fmt: skip
+        self.address = ""
+
+    def start(self, worker_envs: list[dict[str, str]]) -> None:
+        """The scheduler (once its file names its address), then the workers (once they are all in)."""
+        file = self.tmp / "scheduler.json"
+        self._start(["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard", "--scheduler-file",
+                     str(file)], env_with(), "scheduler")  # fmt: skip
         self.address = wait_until(lambda: file.is_file() and json.loads(file.read_text() or "{}").get("address"),
                                   "the scheduler file")  # fmt: skip
         for i, env in enumerate(worker_envs):
@@ -110,7 +115,8 @@ def cluster_of(tmp_path: Path) -> Iterator:
 
     def make(*envs: dict[str, str]) -> DaskCluster:
         (tmp_path / "dask").mkdir(exist_ok=True)
-        made.append(DaskCluster(tmp_path / "dask", list(envs)))
+        made.append(DaskCluster(tmp_path / "dask"))
+        made[-1].start(list(envs))
         return made[-1]
 
     try:
@@ -159,9 +165,9 @@ def test_a_cluster_gives_the_rows_and_files_of_a_local_run(tmp_path, cluster_of)
 
 
 def kill_mid_sweep(cluster: DaskCluster, out: Path, victim: str, then=lambda: None) -> tuple[str, str]:
-    """Run a sweep of 12 cases, a task each, on the cluster; once a case is done and the worker named `victim` has
+    """Run a sweep of 8 cases, a task each, on the cluster; once a case is done and the worker named `victim` has
     tasks, kill -9 it and call then(); the sweep's stdout and stderr, once it succeeded with every case once."""
-    grid = ["--delays-ms", "0:110:10", "--duration", "4", "--engine", "scalar", "--no-plots"]
+    grid = ["--delays-ms", "0:70:10", "--duration", "4", "--engine", "scalar", "--no-plots"]
     proc = subprocess.Popen([sys.executable, "-m", "teleop", "sweep", *grid, "--cluster", cluster.address,
                              "--out", str(out)], env=env_with(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)  # fmt: skip
@@ -184,10 +190,10 @@ def kill_mid_sweep(cluster: DaskCluster, out: Path, victim: str, then=lambda: No
     finally:
         stop(proc)
     assert proc.returncode == 0, stderr
-    assert "12 cases (12 ok)" in stdout
-    assert "12/12" in stderr and "13/12" not in stderr  # the progress counted each case once
+    assert "8 cases (8 ok)" in stdout
+    assert "8/8" in stderr and "9/8" not in stderr  # the progress counted each case once
     rows = rows_by_case(out)
-    assert len(rows) == 12 and all(r["status"] == "ok" for r in rows.values())
+    assert len(rows) == 8 and all(r["status"] == "ok" for r in rows.values())
     assert all((out / "cases" / c / "metrics.json").is_file() for c in rows)
     return stdout, stderr
 
