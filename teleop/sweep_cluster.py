@@ -8,8 +8,9 @@ cluster, so the workers need no shared filesystem.
 Only workers that run this sweep's `versions` (the project's code_version, and every scheme plugin's distribution
 and version) are given its tasks: an accepted worker gets a resource named after the versions, which every task
 needs; a refused one is named once on stderr, with its versions and the sweep's. Workers that join during the sweep
-are checked as they appear. The tasks of a worker that is lost run again on the others (Dask); each case is
-reported once. This module is imported only for --cluster: it imports `distributed`.
+are checked as they appear. The tasks of a worker that is lost run again on the others (Dask; when it was the last,
+they are submitted again once a worker is accepted); each case is reported once. This module is imported only for
+--cluster: it imports `distributed`.
 """
 
 from __future__ import annotations
