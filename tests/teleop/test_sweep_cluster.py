@@ -1,6 +1,6 @@
 """`teleop sweep --cluster` (teleop.sweep_cluster) on a real Dask scheduler and worker processes on loopback: the same
 rows as a local run, a worker killed mid-sweep, a worker of another version refused, --resume of a local sweep with
---cluster local:N, and the usage errors.
+--cluster local:N, and the usage errors (an unreachable scheduler, one without workers, none of the sweep's version).
 
 Each test starts its own scheduler (`dask scheduler`) and workers (`dask worker --no-nanny`: `kill -9` really loses
 the worker) as processes, waits for them by condition, and kills them when it ends, however it ends.
@@ -254,6 +254,17 @@ def test_a_worker_of_another_version_is_refused_in_one_line(tmp_path, cluster_of
         joined._check_new()
         assert joined.threads == 2 and "refused" not in capsys.readouterr().err
         stop(w2)
+
+    # a scheduler without workers: one line, after a few seconds
+    for proc in cluster.workers:
+        stop(proc)
+    with distributed.Client(cluster.address, set_as_default=False) as client:
+        wait_until(lambda: not client.scheduler_info()["workers"], "the workers to leave")
+    code = main(["sweep", *GRID, "--cluster", cluster.address, "--out", str(tmp_path / "none")])
+    assert code == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"teleop sweep: error: --cluster {cluster.address}: the scheduler has no worker"
+    ]
 
 
 def mark_pending(out: Path, rows: slice) -> None:
