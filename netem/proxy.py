@@ -113,6 +113,7 @@ class Direction:
         self.rt_priority = rt_priority
         self.lateness = Window()  # of every release in this direction, on any of its release threads
         self.release = ReleaseThread(f"netem-{name}", spin_ns, rt_priority, self.lateness)
+        self._release_threads = [self.release]
         self.udp = Budget()
         self.hold = Window()  # actual hold (release - receive), ns
         self.max_rate_bytes_s = max_rate_bytes_s
@@ -126,7 +127,9 @@ class Direction:
 
     def release_thread(self) -> ReleaseThread:
         """A release thread of this direction for one TCP connection (its lateness goes to this direction's)."""
-        return ReleaseThread(f"netem-tcp-{self.name}", self.spin_ns, self.rt_priority, self.lateness)
+        thread = ReleaseThread(f"netem-tcp-{self.name}", self.spin_ns, self.rt_priority, self.lateness)
+        self._release_threads.append(thread)
+        return thread
 
     def bound_bytes(self) -> int:
         p = self.link.params
@@ -173,6 +176,9 @@ class Direction:
             "counts": dict(self.link.counts),
             "applied_delay": self.hold.summary_ms(),
             "release_lateness": self.lateness.summary_ms(),
+            # SCHED_FIFO asked for (0: not) and whether a release thread got it (it needs CAP_SYS_NICE)
+            "rt_priority": self.rt_priority,
+            "realtime": any(r.realtime for r in self._release_threads),
             "bytes": self.bytes,
             "bound_bytes": self.bound_bytes(),
             "bound_hits": self.bound_hits,

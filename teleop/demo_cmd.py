@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hil.cli_errors import UsageError, positive_float, rerun_url
+from hil.cli_errors import UsageError, int_in, positive_float, rerun_url
 from hil.config import to_toml
 from teleop.child import popen_options
 from teleop.rundir import InUse, new_run_dir, summary_table, write_json, writing
@@ -56,6 +56,9 @@ def register(sub: Any) -> None:
         help="secured link: mutual TLS and access control with the certificates of `teleop certs DIR` (default: "
         "a plain link, all on loopback)",
     )  # fmt: skip
+    p.add_argument("--netem-rt-priority", type=int_in(0, 99), default=0, metavar="N",
+                   help="SCHED_FIFO priority of the netem proxy's threads (0: normal scheduling; needs CAP_SYS_NICE): "
+                   "on a loaded host its releases stay on time")  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(run=run)
 
@@ -197,8 +200,9 @@ def run(args: argparse.Namespace) -> int:
                 (run_dir / name).unlink(missing_ok=True)
             (run_dir / "scenario.toml").write_text(to_toml(sc))
             status = run_processes(
-                sc, run_dir, start_timeout, local_topology(), args.mechanism, args.rerun_connect, tls_dir=tls_dir
-            )
+                sc, run_dir, start_timeout, local_topology(), args.mechanism, args.rerun_connect, tls_dir,
+                args.netem_rt_priority,
+            )  # fmt: skip
             metrics = hil_metrics(sc, run_dir, status)
             write_json(run_dir / "metrics.json", metrics)
     except InUse as exc:  # another demo writes the same --out
@@ -228,11 +232,13 @@ def run_processes(
     mechanism: str = "proxy",
     rerun_connect: str | None = None,
     tls_dir: Path | None = None,
+    netem_rt_priority: int = 0,
 ) -> str:
     """Run netem (proxy mechanism), slave and master; return "completed", "interrupted" or "failed: <reason>".
 
     With tls_dir the stations use mutual TLS and access control (`secured_station_args`) on the tcp/
-    addresses of the topology; the proxy forwards the TLS bytes unchanged."""
+    addresses of the topology; the proxy forwards the TLS bytes unchanged. netem_rt_priority: the proxy's
+    `--rt-priority` (0: off)."""
     procs = Processes(run_dir)
     wrap = topo.wrappers
     prefix = f"teleop/{run_dir.name}".replace(" ", "_")
@@ -263,7 +269,8 @@ def run_processes(
             procs.start("netem", [
                 *wrap.get("netem", []), py, "-m", "netem", "proxy", "--listen", topo.proxy_listen,
                 "--upstream", topo.slave_listen, "--delay-ms", f"{sc.delay_ms}",
-                "--ready-file", str(run_dir / "netem.ready"), "--stats-json", str(run_dir / "netem_stats.json"),
+                "--rt-priority", str(netem_rt_priority), "--ready-file", str(run_dir / "netem.ready"),
+                "--stats-json", str(run_dir / "netem_stats.json"),
             ])  # fmt: skip
             _wait_ready(run_dir / "netem.ready", procs, "netem", 15.0)
         procs.start("slave", [

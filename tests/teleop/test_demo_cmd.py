@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import signal
 import subprocess
@@ -163,3 +164,25 @@ def test_secured_demo_runs_over_mutual_tls_through_the_proxy(tmp_path, make_cert
         f"teleop demo: error: argument --tls-dir: {tmp_path / 'none' / 'ca.pem'} is missing "
         f"(make them: scripts/make_certs.sh {tmp_path / 'none'})"
     ]
+
+
+def fifo_allowed() -> bool:
+    """Whether this process may use SCHED_FIFO (root or CAP_SYS_NICE): tried and undone."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except PermissionError:
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
+
+
+def test_demo_runs_the_proxy_in_sched_fifo_when_asked(tmp_path):
+    out = tmp_path / "run"
+    r = demo("--netem-rt-priority", "10", "--delay-ms", "50", "--duration", "3", "--out", str(out), "--no-plots")
+    assert r.returncode == 0, r.stdout + r.stderr
+    directions = json.loads((out / "netem_stats.json").read_text())["directions"]
+    for d in ("up", "down"):
+        assert directions[d]["rt_priority"] == 10 and directions[d]["realtime"] is fifo_allowed()
+        assert directions[d]["counts"]["planned"] > 1000  # it carried the run
+    p50 = json.loads((out / "metrics.json").read_text())["measured_delay_ms"]["p50"]
+    assert 50.0 <= p50 < 56.0  # one clock: never below T (as the two-host recipe's delay check)
