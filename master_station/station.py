@@ -57,11 +57,15 @@ class MasterRole:
         self.slave_timeout_ns = int(slave_timeout_s * 1e9)
         self.slave_lost_events = 0
         self._slave_fresh = False
+        self._world: DeviceHandWorld | None = None
+        self.operator_start_s: float | None = None
 
     def make_axis(self) -> ServoAxis:
+        """The emulated drive's axis: the device and the operator's hand, the operator waiting for the slave (its
+        profile starts with the first fresh slave data, as the offline engine's starts with the link up)."""
         c = self.config
-        world = DeviceHandWorld(c.master_device, c.hand, make_profile(c.operator))
-        return ServoAxis(world, c.master_drive, c.force_noise_std_n, seed=c.seed, max_substep_s=1.0 / c.rate_hz)
+        self._world = DeviceHandWorld(c.master_device, c.hand, make_profile(c.operator), operator_start_s=None)
+        return ServoAxis(self._world, c.master_drive, c.force_noise_std_n, seed=c.seed, max_substep_s=1.0 / c.rate_hz)
 
     def cycle(self, k: int, fb: Feedback, link: PeerLink, now_mono_ns: int) -> tuple[float, Sequence[float]]:
         t_s = k * self.runtime.period_s
@@ -97,6 +101,9 @@ class MasterRole:
             sys.stderr.write(f"master-station: slave lost at t = {t_s:.3f} s\n")
         elif fresh and not self._slave_fresh:
             sys.stderr.write(f"master-station: slave data at t = {t_s:.3f} s\n")
+            if self._world is not None and self.operator_start_s is None:
+                self._world.start_operator()  # the loop is closed: the emulated operator begins
+                self.operator_start_s = t_s
         self._slave_fresh = fresh
         tg = cmd.target
         rendered = NO_TARGET if tg is None else (tg.mass_kg, tg.damping_nspm, tg.stiffness_npm, tg.offset_n)
@@ -109,6 +116,8 @@ class MasterRole:
     def summary(self) -> dict[str, Any]:
         return {
             "slave_lost_events": self.slave_lost_events,
+            # station time (s) the emulated operator's profile began at (None: no emulated drive, or no slave data)
+            "operator_start_s": self.operator_start_s,
         }
 
 

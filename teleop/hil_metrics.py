@@ -2,7 +2,12 @@
 
 Tracking and transparency come from the slave's trace: e_p = x_m(t - T_actual) - x_s and
 e_f = f_h(t - T_actual) - f_e, with the master state the slave actually used, measured from the
-slave's first fresh master data + warmup until the end of the master's data. Control effort and
+slave's first fresh master data of the operator's motion + warmup until the end of the master's data. (A
+master station's emulated operator starts with its first fresh slave data, at `operator_start_s` of its
+summary, master time: both sides at rest and the link up, as in the offline engine, whose window starts at
+T + warmup. The slave's time is about the master time of the data it uses, so the engine's figure for a
+window [start, end] of the slave's is that of warmup start - operator_start_s and duration
+end - operator_start_s + T.) Control effort and
 chattering come from each station's own trace. The passivity observer takes the two stations'
 ports on one time base (`wall_time_s`: the master's samples, the slave's interpolated; one host,
 synchronised clocks, or two hosts' records put on one clock by `teleop report DIR_A DIR_B`); the
@@ -71,13 +76,19 @@ def _recorded_s(trace: dict[str, np.ndarray] | None) -> float:
     return float(trace["t"][-1]) if trace is not None and trace["t"].size else 0.0
 
 
-def _tracking_window(slave: dict[str, np.ndarray], warmup_s: float) -> tuple[float, float]:
+def _tracking_window(
+    slave: dict[str, np.ndarray], warmup_s: float, operator_start_s: float | None
+) -> tuple[float, float]:
+    """(start, end) in slave time: from the first fresh master data of the operator's motion (the master's data
+    from operator_start_s on, master time; None: any) + warmup to the last fresh master data."""
     fresh = slave["rx_age_ms"] < 1e3 * 0.05
     fresh &= np.isfinite(slave["rx_age_ms"])
     if not fresh.any():
         return math.inf, math.inf
     t = slave["t"]
-    return float(t[fresh][0] + warmup_s), float(t[fresh][-1])
+    moving = fresh if operator_start_s is None else fresh & (slave["t_m_rx"] >= operator_start_s)
+    first = t[moving][0] if moving.any() else t[fresh][0]
+    return float(first + warmup_s), float(t[fresh][-1])
 
 
 def hil_metrics(sc: Scenario, run_dir: Path, ended: str = "completed") -> dict[str, Any]:
@@ -105,10 +116,11 @@ def hil_metrics(sc: Scenario, run_dir: Path, ended: str = "completed") -> dict[s
     if slave is None or master is None:
         reason = "no trace from the " + ("slave" if slave is None else "master")
     else:
-        start, end = _tracking_window(slave, sc.warmup_s)
+        start, end = _tracking_window(slave, sc.warmup_s, ms.get("operator_start_s"))
         window = (slave["t"] >= start) & (slave["t"] <= end)
         m.update(tracking_metrics(slave["t"][window], slave["e_p"][window], slave["e_f"][window], start))
         m["tracking_window_s"] = [start, end]
+        m["operator_start_s"] = ms.get("operator_start_s")
         m.update(effort_metrics("master", master["u_m"], sc.rate_hz))
         m.update(effort_metrics("slave", slave["u_s"], sc.rate_hz))
         sides = (("master", master, sc.master_drive, "u_m"), ("slave", slave, sc.slave_drive, "u_s"))

@@ -13,16 +13,28 @@ from hil.plant.world import CoupledBody, Impedance, WorldSample
 
 
 class DeviceHandWorld(CoupledBody):
-    """Haptic device coupled to the operator's hand, driven by the exogenous force profile f_h*(t)."""
+    """Haptic device coupled to the operator's hand, driven by the exogenous force profile f_h*(t).
 
-    def __init__(self, device: Impedance, hand: Impedance, operator: ForceProfile) -> None:
+    operator_start_s (s, world time): when the profile's t = 0 is; None: the operator waits (no force) until
+    `start_operator` (a master station's emulated operator starts once the loop is closed)."""
+
+    def __init__(
+        self, device: Impedance, hand: Impedance, operator: ForceProfile, operator_start_s: float | None = 0.0
+    ) -> None:
         super().__init__(device, hand)
         self.device = device
         self.hand = hand
         self.operator = operator
+        self.operator_start_s = operator_start_s
 
     def external_force_n(self, t_s: float) -> float:
-        return self.operator.force_n(t_s)
+        start = self.operator_start_s
+        return 0.0 if start is None else self.operator.force_n(t_s - start)
+
+    def start_operator(self) -> None:
+        """Start the waiting operator's profile now (world time); no effect once started."""
+        if self.operator_start_s is None:
+            self.operator_start_s = self._time_s
 
     def sense(self) -> WorldSample:
         b, hand, t = self.body, self.hand, self._time_s

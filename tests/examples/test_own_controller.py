@@ -118,7 +118,7 @@ def engine_metrics(env: dict[str, str], cases: list[dict[str, Any]]) -> list[dic
 
 def engine_metrics_of_run(env: dict[str, str], run_dir: Path) -> dict[str, Any]:
     """The offline engine's metrics for the scenario a real-time run wrote (its scenario.toml) on the run's
-    tracking window: the engine's window starts at T + warmup_s, so warmup_s = start - T, and ends at the end."""
+    tracking window (`teleop.hil_metrics`: warmup start - operator_start_s, duration end - operator_start_s + T)."""
     m = json.loads((run_dir / "metrics.json").read_text())
     start, end = m["tracking_window_s"]
     script = textwrap.dedent("""
@@ -130,8 +130,9 @@ def engine_metrics_of_run(env: dict[str, str], run_dir: Path) -> dict[str, Any]:
         sc = dataclasses.replace(load_toml(Scenario, path), duration_s=duration_s, warmup_s=warmup_s)
         print(json.dumps(simulate(sc).metrics))
     """)
-    warmup_s = max(0.0, start - m["delay_ms"] * 1e-3)
-    r = subprocess.run([sys.executable, "-c", script, str(run_dir / "scenario.toml"), repr(end), repr(warmup_s)],
+    t_op = m["operator_start_s"]  # the emulated operator's start (master time; slave time ~ the data's master time)
+    warmup_s, duration_s = start - t_op, end - t_op + m["delay_ms"] * 1e-3
+    r = subprocess.run([sys.executable, "-c", script, str(run_dir / "scenario.toml"), repr(duration_s), repr(warmup_s)],
                        capture_output=True, text=True, env=env, timeout=120, cwd=REPO)  # fmt: skip
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout)

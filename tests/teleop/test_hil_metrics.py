@@ -67,3 +67,26 @@ def test_a_killed_station_makes_the_run_incomplete_and_says_why(tmp_path):
     )
     assert m["recorded_s"] == {"master": 1.999, "slave": 1.499}
     assert np.isfinite(m["position_error_rms_m"])  # measured on what was recorded
+
+
+def test_the_window_starts_with_the_operators_motion(tmp_path):
+    """The master's emulated operator starts at operator_start_s (master time): the window starts once the slave
+    has the master's data from then on, plus the warmup, not at the slave's first data."""
+    n = 3000
+    t = np.arange(n) * 1e-3
+    zeros = np.zeros(n)
+    master = {"t": t, "x_m": zeros, "dx_m": zeros, "f_h": zeros, "u_m": zeros}
+    e_p = np.where(t < 0.9, 0.01, 0.001)  # a start transient before the window
+    slave = {"t": t, "x_s": zeros, "dx_s": zeros, "f_e": zeros, "u_s": zeros, "e_p": e_p, "e_f": zeros,
+             "rx_age_ms": np.ones(n), "t_m_rx": t - 0.0195}  # fmt: skip
+    _write(tmp_path / "master_trace.arrows", master)
+    _write(tmp_path / "slave_trace.arrows", slave)
+    (tmp_path / "slave_summary.json").write_text(json.dumps({"exit_code": 0}))
+    sc = with_overrides(Scenario(), {"duration_s": 3.0, "warmup_s": 0.5})
+    (tmp_path / "master_summary.json").write_text(json.dumps({"exit_code": 0, "operator_start_s": 0.4}))
+    m = hil_metrics(sc, tmp_path)
+    assert m["tracking_window_s"][0] == pytest.approx(0.42 + 0.5) and m["operator_start_s"] == 0.4
+    assert m["position_error_rms_m"] == pytest.approx(0.001)
+    (tmp_path / "master_summary.json").write_text(json.dumps({"exit_code": 0}))  # no emulated operator
+    m = hil_metrics(sc, tmp_path)
+    assert m["tracking_window_s"][0] == pytest.approx(0.5) and m["operator_start_s"] is None

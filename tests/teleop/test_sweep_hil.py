@@ -54,8 +54,8 @@ def test_hil_sweep_reports_measured_delays_per_case(tmp_path, monkeypatch, capsy
         # 0.6-0.9 mm. Measured unloaded 1.6x (0 ms) and 1.8x (200 ms): the stations' real-time start is in
         # this short window; on a loaded or virtualised host (overruns in a quarter of the cycles) 3.3-6.5x;
         # 8x leaves room for that, a broken loop gives centimetres
-        delay_s = row["delay_ms"] * 1e-3
-        ref = simulate(Scenario(delay_ms=row["delay_ms"], duration_s=end, warmup_s=max(0.0, start - delay_s)))
+        delay_s, t_op = row["delay_ms"] * 1e-3, row["operator_start_s"]  # the emulated operator's start
+        ref = simulate(Scenario(delay_ms=row["delay_ms"], duration_s=end - t_op + delay_s, warmup_s=start - t_op))
         assert row["position_error_rms_m"] < 8.0 * ref.metrics["position_error_rms_m"], (row, ref.metrics)
     assert zero["measured_delay_ms.p50"] < 5.0
     assert 200.0 <= two_hundred["measured_delay_ms.p50"] < 205.0

@@ -27,3 +27,16 @@ def test_force_sensor_is_eq38():
     assert s.force_n == pytest.approx(10.0 - (1.0 * body_a + 1.0 * s.velocity_mps + 3.0 * s.position_m))
     # and the device obeys eq. (1): M_m a + B_m v = u + f_h
     assert 0.1 * body_a + 0.6 * s.velocity_mps == pytest.approx(2.0 + s.force_n)
+
+
+def test_a_waiting_operator_pushes_only_once_started():
+    w = DeviceHandWorld(Impedance(0.1, 0.6), Impedance(1.0, 1.0, 3.0), StepProfile(10.0, start_s=0.05),
+                        operator_start_s=None)  # fmt: skip
+    for _ in range(200):
+        w.advance(0.0, 1e-3)
+    assert w.sense().position_m == 0.0 and w.external_force_n(0.2) == 0.0
+    w.start_operator()  # at world time 0.2 s: the profile's t = 0
+    assert w.operator_start_s == pytest.approx(0.2)
+    assert w.external_force_n(0.249) == 0.0 and w.external_force_n(0.251) == 10.0  # the step at profile t 0.05
+    w.start_operator()  # once started, no effect
+    assert w.operator_start_s == pytest.approx(0.2)
