@@ -12,8 +12,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 
 @dataclass(frozen=True)
 class Overruns:
@@ -34,6 +32,8 @@ class Overruns:
         runs = [True] * steps
         if not self.fraction:
             return runs
+        import numpy as np  # here: the scenario (and so every command's parser) imports this module
+
         rng = np.random.default_rng([seed, side, 0x6F76])  # a stream of its own: the drives' noise is not moved
         # each cycle overruns or not; an overrun's skipped deadlines follow it
         overrun = rng.random(steps) < self.fraction

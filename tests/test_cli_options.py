@@ -133,6 +133,7 @@ BAD_VALUES: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "param": (("noequals", "slave.reaching.epsilon=abc"), ("nosuch.field=1", "slave.reaching.epsilon=-1")),
     "host": (("",), ("a..b", "bad_host!", "-a.lab")),
     "days": (("1.5", "abc"), ("0", "3651")),
+    "cluster": (("", "sched.lab:8786", "local:0", "local:x"), ("tcp://127.0.0.1:1",)),
 }
 CHOICE = "no-such-choice"
 
@@ -184,6 +185,8 @@ OPTION_KINDS: dict[str, str] = {
     "teleop demo --warmup": "warmup",
     "netem tc --max-rate-pps": "packet_rate",
     "--rt-priority": "rt_priority",
+    "--netem-rt-priority": "rt_priority",
+    "--cluster": "cluster",
     "--port-base": "port",
     "--limit": "positive_int",
 }

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import signal
 import socket
@@ -20,6 +21,15 @@ from hil.record.trace import read_trace
 from tests.waiting import wait_for
 
 ENTITIES = ("/master/x_m", "/master/u_m", "/slave/x_s", "/slave/u_s", "/errors/e_p", "/errors/e_f")
+
+
+def group_alive(pgid: int) -> bool:
+    """Whether a process of the process group pgid still runs."""
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
 
 
 def listening(port: int) -> bool:
@@ -66,9 +76,11 @@ def test_both_stations_stream_one_decimated_recording_to_a_viewer(launcher, tmp_
     port = launcher.free_port()
     live = tmp_path / "live.rrd"
     # a headless Rerun server that saves what it receives: what a viewer on another host would get
+    # its own process group: the `rerun` script runs the native server as a child, which a signal to the script
+    # alone would leave running
     server = subprocess.Popen(
         [str(rerun) if rerun.exists() else "rerun", "--bind", "127.0.0.1", "--port", str(port), "--save", str(live)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
     )  # fmt: skip
     try:
         wait_for(lambda: server.poll() is not None or listening(port), 30.0, f"the Rerun server listening on {port}")
@@ -84,12 +96,16 @@ def test_both_stations_stream_one_decimated_recording_to_a_viewer(launcher, tmp_
         n = read_trace(out / "master_trace.arrows")["t"].size
         wait_for(lambda: saved(live, 0.05 * n), 30.0, f"the live stream of {n} rows saved by the server")
     finally:
-        server.send_signal(signal.SIGINT)
+        os.killpg(server.pid, signal.SIGINT)
         try:  # a server slow to stop must not hide the demo's own failure; the saved file is checked below
             server.wait(30)
         except subprocess.TimeoutExpired:
-            server.kill()
+            os.killpg(server.pid, signal.SIGKILL)
             server.wait()
+        try:  # the native server stops on the group's SIGINT too; what is left of the group is killed
+            wait_for(lambda: not group_alive(server.pid), 10.0, "the Rerun server's processes gone")
+        except AssertionError:
+            os.killpg(server.pid, signal.SIGKILL)
     reader = rrc.RrdReader(str(live))
     assert {rec.recording_id for rec in reader.recordings()} == {out.name}
     rows = rows_of(live)
