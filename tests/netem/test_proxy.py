@@ -57,8 +57,13 @@ def test_tcp_applies_constant_delay_and_reports_it() -> None:
             c.sendall(b"x" * 10)
             sink.wait_bytes(10)
         assert sink.chunks[0][0] - t0 >= 100_000_000
-        applied = proxy.stats()["directions"]["up"]["applied_delay"]
-        assert applied["count"] >= 1 and applied["min_ms"] >= 100.0
+
+        def applied() -> dict:
+            return proxy.stats()["directions"]["up"]["applied_delay"]
+
+        # the hold is counted once the send has returned, which can be after the sink has the bytes
+        wait_for(lambda: applied()["count"] >= 1, 10.0, "the release counted in the proxy's statistics")
+        assert applied()["min_ms"] >= 100.0
     finally:
         proxy.stop()
         sink.close()
