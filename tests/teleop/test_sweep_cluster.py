@@ -28,6 +28,7 @@ import pytest
 from teleop.cli import main
 from teleop.sweep_cluster import Cluster
 from teleop.sweep_results import flatten
+from tests.waiting import wait_for
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "examples" / "controllers" / "damped_pp"
@@ -58,17 +59,6 @@ def stop(proc: subprocess.Popen) -> None:
             proc.wait()
 
 
-def wait_until(condition, what: str, deadline_s: float = DEADLINE_S, step_s: float = 0.05):
-    """Poll condition() until it returns something true; fail with `what` after deadline_s."""
-    end = time.monotonic() + deadline_s
-    while time.monotonic() < end:
-        value = condition()
-        if value:
-            return value
-        time.sleep(step_s)
-    pytest.fail(f"timed out waiting for {what}")
-
-
 class DaskCluster:
     """A scheduler and one worker per environment, processes of this test, on 127.0.0.1 without dashboards; `start`
     them, and `close` them however starting ended."""
@@ -84,8 +74,11 @@ class DaskCluster:
         file = self.tmp / "scheduler.json"
         self._start(["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard", "--scheduler-file",
                      str(file)], env_with(), "scheduler")  # fmt: skip
-        self.address = wait_until(lambda: file.is_file() and json.loads(file.read_text() or "{}").get("address"),
-                                  "the scheduler file")  # fmt: skip
+        def address() -> str:
+            return json.loads(file.read_text() or "{}").get("address", "") if file.is_file() else ""
+
+        wait_for(address, DEADLINE_S, "the scheduler file")
+        self.address = address()
         for i, env in enumerate(worker_envs):
             self.workers.append(self.add_worker(env, f"w{i}"))
         with distributed.Client(self.address, timeout=DEADLINE_S, set_as_default=False) as client:
@@ -183,7 +176,7 @@ def kill_mid_sweep(cluster: DaskCluster, out: Path, victim: str, then=lambda: No
                         done = sum(r["status"] == "ok" for r in json.loads(partial.read_text())["rows"])
                 return done >= 1 and bool(client.processing().get(address))
 
-            wait_until(one_done_and_victim_busy, f"a case done and tasks on {victim}")
+            wait_for(one_done_and_victim_busy, DEADLINE_S, f"a case done and tasks on {victim}", poll_s=0.05)
             os.kill(cluster.workers[int(victim[1:])].pid, signal.SIGKILL)
             then()
         stdout, stderr = proc.communicate(timeout=180)
@@ -259,7 +252,7 @@ def test_a_worker_of_another_version_is_refused_in_one_line(tmp_path, cluster_of
     for proc in cluster.workers:
         stop(proc)
     with distributed.Client(cluster.address, set_as_default=False) as client:
-        wait_until(lambda: not client.scheduler_info()["workers"], "the workers to leave")
+        wait_for(lambda: not client.scheduler_info()["workers"], DEADLINE_S, "the workers to leave", poll_s=0.05)
     code = main(["sweep", *GRID, "--cluster", cluster.address, "--out", str(tmp_path / "none")])
     assert code == 2
     assert capsys.readouterr().err.strip().splitlines() == [
