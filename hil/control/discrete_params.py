@@ -54,9 +54,8 @@ class Stretch:
         """n after a step of step_s (s; None: the period)."""
         h = self.period_s if step_s is None else step_s
         now = max(1.0, h / self.period_s)
-        if self.recovery_s > 0.0:
-            decayed = 1.0 + (self.n - 1.0) * math.exp(-h / self.recovery_s)
-            now = max(now, decayed)
+        if self.n > 1.0 and self.recovery_s > 0.0:  # relaxing: each on-time step of the usual case skips this
+            now = max(now, 1.0 + (self.n - 1.0) * math.exp(-h / self.recovery_s))
         self.n = now
         return now
 
