@@ -1,11 +1,11 @@
 """The paper's laws on a loaded host, offline: the engine's model of missed deadlines (`teleop.overruns`).
 
 For each load (the fraction of each side's cycles that overrun and the deadlines each skips on average, as a
-station's summary reports them) runs --seeds draws of the stalls with the plain sampled law, the discrete
-design without its recovery (`recovery_s = 0`) and with it (the default), and prints one JSON line per load
-and law: the worst and the median rms e_p (mm) and e_f (N) over the seeds, and whether every run was stable.
+station's summary reports them) runs --seeds draws of the stalls with the plain sampled law and the discrete
+design with each recovery time of --recoveries (`discrete.recovery_s`; 0: none), and prints one JSON line per
+load and law: the worst and the median rms e_p (mm) and e_f (N) over the seeds, and whether every run was stable.
 Run: .venv/bin/python bench/overrun_robustness.py [--loads 0:1,0.05:1.3,0.17:1.7,0.35:2.3,0.5:3] [--seeds 4]
-     [--duration 10] [--delay-ms 200]
+     [--duration 10] [--delay-ms 200] [--recoveries 0,0.02]
 """
 
 from __future__ import annotations
@@ -20,12 +20,17 @@ from teleop.overruns import Overruns
 from teleop.scenario import Scenario
 
 DISCRETE = {f"controllers.paper.{side}.law": "discrete" for side in ("master", "slave")}
-NO_RECOVERY = {f"controllers.paper.{side}.discrete.recovery_s": 0.0 for side in ("master", "slave")}
-LAWS = {
-    "sampled": {},
-    "discrete, no recovery": {**DISCRETE, **NO_RECOVERY},
-    "discrete": DISCRETE,
-}
+
+
+def laws(recoveries: list[float]) -> dict[str, dict[str, object]]:
+    """The overrides of each law compared: the sampled law, the discrete one with each recovery time (s)."""
+    out: dict[str, dict[str, object]] = {"sampled": {}}
+    for r in recoveries:
+        out[f"discrete, recovery {r:g} s"] = {
+            **DISCRETE,
+            **{f"controllers.paper.{side}.discrete.recovery_s": r for side in ("master", "slave")},
+        }
+    return out
 
 
 def main() -> None:
@@ -34,11 +39,13 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--delay-ms", type=float, default=200.0)
+    ap.add_argument("--recoveries", default="0,0.02", help="discrete.recovery_s values (s), comma-separated")
     args = ap.parse_args()
+    compared = laws([float(r) for r in args.recoveries.split(",")])
     for load in args.loads.split(","):
         fraction, mean = (float(x) for x in load.split(":"))
         overruns = Overruns(fraction, mean)
-        for law, overrides in LAWS.items():
+        for law, overrides in compared.items():
             runs = []
             for seed in range(args.seeds if fraction else 1):
                 sc = Scenario(delay_ms=args.delay_ms, duration_s=args.duration, seed=seed, overruns=overruns)

@@ -80,7 +80,7 @@ class DiscreteMasterParams:
     contraction: float = 0.0
     margin: float = 0.5
     integral: float = 0.1
-    recovery_s: float = 0.1
+    recovery_s: float = 0.02
 
     def check(self, prefix: str) -> None:
         if self.delay_periods not in (0, 1):
@@ -108,7 +108,7 @@ class DiscreteSlaveParams:
     bandwidth: float = 0.1
     velocity_gain: float = 0.1
     acceleration_lead: float = 0.5
-    recovery_s: float = 0.1
+    recovery_s: float = 0.02
 
     def check(self, prefix: str) -> None:
         if self.delay_periods not in (0, 1):

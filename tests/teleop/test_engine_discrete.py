@@ -67,7 +67,7 @@ def test_stable_for_random_true_plants_inside_the_bounds():
 def test_on_a_loaded_host_the_recovery_keeps_it_better_than_the_sampled_law():
     """35 % of each side's cycles overrun, skipping 2.3 deadlines on average (a loaded 2-core VM's stations
     measured 17-35 % and 1.7-2.3); seed 1 draws a stall of 19 periods at 7.4 s. Without its recovery the
-    layer is thin again right after each stall and the slave falls into a limit cycle; with it (0.1 s) both
+    layer is thin again right after each stall and the slave falls into a limit cycle; with it (0.02 s) both
     errors stay below the plain sampled law's in the same case."""
     sc = Scenario(delay_ms=200.0, duration_s=SHORT, seed=1, overruns=Overruns(0.35, 2.3))
     sampled = simulate(sc).metrics

@@ -12,10 +12,10 @@ from hil.control.paper_slave import SlaveControllerParams
 def test_defaults_are_pinned():
     assert MasterControllerParams().law == "sampled" and SlaveControllerParams().law == "sampled"
     assert DiscreteMasterParams() == DiscreteMasterParams(
-        delay_periods=1, contraction=0.0, margin=0.5, integral=0.1, recovery_s=0.1
+        delay_periods=1, contraction=0.0, margin=0.5, integral=0.1, recovery_s=0.02
     )
     assert DiscreteSlaveParams() == DiscreteSlaveParams(
-        delay_periods=1, bandwidth=0.1, velocity_gain=0.1, acceleration_lead=0.5, recovery_s=0.1
+        delay_periods=1, bandwidth=0.1, velocity_gain=0.1, acceleration_lead=0.5, recovery_s=0.02
     )
 
 
