@@ -18,12 +18,12 @@ from hil.device.scaling import DriveScaling
 from hil.plant.device_hand import paper_device, paper_hand
 from hil.plant.operator import make_profile
 from hil.plant.world import Impedance
+from hil.runtime.safe_hold import SafeHoldParams
 
 
 def default_master_drive() -> DriveScaling:
     """A haptic device's drive: 10 N rated force (0.01 N per mille), 1 um encoder."""
     return DriveScaling(rated_force_n=10.0)
-
 
 
 @dataclass(frozen=True)
@@ -33,7 +33,7 @@ class MasterStationConfig:
 
     OTHER_KEYS: ClassVar[frozenset[str]] = frozenset({  # scenario keys the master station does not take
         "delay_ms", "duration_s", "warmup_s", "paper", "paper_step_s", "draws", "overruns",
-        "slave_robot", "environment", "safe_hold", "slave_drive", "wall_m", "estimator",
+        "slave_robot", "environment", "slave_drive", "wall_m", "estimator",
     })  # fmt: skip
     MOVED_KEYS: ClassVar[dict[str, str]] = MOVED_SCHEME_KEYS
 
@@ -46,6 +46,7 @@ class MasterStationConfig:
     controllers: SchemeParams = field(default_factory=SchemeParams)
     master_drive: DriveScaling = field(default_factory=default_master_drive)
     force_noise_std_n: float = 0.0
+    safe_hold: SafeHoldParams = field(default_factory=SafeHoldParams)  # the slave's: its ramp_s delays the operator
 
     def __post_init__(self) -> None:
         if not 0 < self.rate_hz <= MAX_RATE_HZ:

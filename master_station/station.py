@@ -59,10 +59,12 @@ class MasterRole:
         self._slave_fresh = False
         self._world: DeviceHandWorld | None = None
         self.operator_start_s: float | None = None
+        self._slave_tracking_since_ns: int | None = None  # slave clock: its first master data echoed to us
 
     def make_axis(self) -> ServoAxis:
         """The emulated drive's axis: the device and the operator's hand, the operator waiting for the slave (its
-        profile starts with the first fresh slave data, as the offline engine's starts with the link up)."""
+        profile starts once the slave has tracked the master for its safe hold's ramp, as the offline engine's
+        starts with the loop closed)."""
         c = self.config
         self._world = DeviceHandWorld(c.master_device, c.hand, make_profile(c.operator), operator_start_s=None)
         return ServoAxis(self._world, c.master_drive, c.force_noise_std_n, seed=c.seed, max_substep_s=1.0 / c.rate_hz)
@@ -86,6 +88,9 @@ class MasterRole:
             x_s, f_e = msg.x_s, msg.f_e
             delay_ms = (rx.recv_time_ns - msg.send_time_ns) * 1e-6
             fresh = now_mono_ns - rx.recv_mono_ns < self.slave_timeout_ns and link.peer_alive
+            if fresh and self._world is not None and self.operator_start_s is None and self.slave_tracks(msg):
+                self._world.start_operator()  # the loop is closed: the emulated operator begins
+                self.operator_start_s = t_s
         elif estimate is not None:
             slave = SlaveSample(estimate=estimate)
         step = self.runtime.step(k, fb.position_m, fb.velocity_mps, fb.force_n, slave)
@@ -101,9 +106,6 @@ class MasterRole:
             sys.stderr.write(f"master-station: slave lost at t = {t_s:.3f} s\n")
         elif fresh and not self._slave_fresh:
             sys.stderr.write(f"master-station: slave data at t = {t_s:.3f} s\n")
-            if self._world is not None and self.operator_start_s is None:
-                self._world.start_operator()  # the loop is closed: the emulated operator begins
-                self.operator_start_s = t_s
         self._slave_fresh = fresh
         tg = cmd.target
         rendered = NO_TARGET if tg is None else (tg.mass_kg, tg.damping_nspm, tg.stiffness_npm, tg.offset_n)
@@ -113,10 +115,20 @@ class MasterRole:
         )  # fmt: skip
         return step.u_n, row
 
+    def slave_tracks(self, msg: wire.SlaveState) -> bool:
+        """Whether the slave, by the time it sent msg, had had master data for its safe hold's ramp (its blend
+        from the hold to the law done). Both times are the slave's clock, so two hosts need no common one."""
+        if self._slave_tracking_since_ns is None:
+            if not msg.echo_seq:
+                return False
+            self._slave_tracking_since_ns = msg.echo_recv_time_ns
+        return msg.send_time_ns - self._slave_tracking_since_ns >= self.config.safe_hold.ramp_s * 1e9
+
     def summary(self) -> dict[str, Any]:
         return {
             "slave_lost_events": self.slave_lost_events,
-            # station time (s) the emulated operator's profile began at (None: no emulated drive, or no slave data)
+            # station time (s) the emulated operator's profile began at (None: no emulated drive, or the slave never
+            # tracked)
             "operator_start_s": self.operator_start_s,
         }
 

@@ -9,7 +9,11 @@ import numpy as np
 import rerun.chunk as rrc
 
 from hil.can402.client import DriveClient
+from hil.net import wire
 from hil.record.trace import read_trace
+from hil.runtime.safe_hold import SafeHoldParams
+from master_station.config import MasterStationConfig
+from master_station.station import MasterRole
 from tests.waiting import wait_for
 
 _DEFAULTS = inspect.signature(DriveClient).parameters
@@ -88,3 +92,18 @@ def test_target_follows_the_slaves_estimate_over_zenoh(launcher, tmp_path):
     t_est = st["wall_time_s"][np.flatnonzero(st["est_k"] != 50.0)[0]]
     t_tgt = mt["wall_time_s"][np.flatnonzero(mt["target_k"] != 50.0)[0]]
     assert t_tgt - t_est >= 0.09
+
+
+def test_the_emulated_operator_waits_until_the_slave_has_tracked_for_its_ramp():
+    """The slave blends from its hold to its law over safe_hold.ramp_s after its first master data; the master's
+    operator starts only with a slave state sent that long after it (both times on the slave's clock)."""
+    role = MasterRole(MasterStationConfig(safe_hold=SafeHoldParams(ramp_s=0.1)))
+
+    def state(send_ms: int, echo_seq: int = 0, echo_recv_ms: int = 0) -> wire.SlaveState:
+        ms = 1_000_000
+        return wire.SlaveState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, echo_seq, 0, echo_recv_ms * ms, send_time_ns=send_ms * ms)
+
+    assert not role.slave_tracks(state(1000))  # no master data at the slave yet
+    assert not role.slave_tracks(state(2000, echo_seq=3, echo_recv_ms=1950))  # its first, 50 ms before
+    assert not role.slave_tracks(state(2049, echo_seq=9, echo_recv_ms=2048))  # 99 ms since the first
+    assert role.slave_tracks(state(2050, echo_seq=10, echo_recv_ms=2049))  # 100 ms: blended in
