@@ -4,6 +4,8 @@ A trace is an Apache Arrow IPC stream (`.arrows`) of float64 columns. Rows are b
 as one record batch every `flush_every_s` seconds of wall time (or `batch_rows` rows); a stream cut
 short by a kill, between batches or in the middle of one, is still readable up to its last complete
 batch (`read_trace` does that; `read_trace_closed` also tells whether the writer closed the stream).
+The writer makes one empty batch when it opens: Arrow's first conversion in a process takes about 20 ms
+with the GIL held, which at the first flush stalled a station's control thread that long.
 pyarrow comes with rerun-sdk; any Arrow reader (pandas, polars, DuckDB, R, C++) opens the file.
 """
 
@@ -37,6 +39,7 @@ class TraceWriter:
         self._batch_rows = batch_rows
         self._last_flush = time.monotonic()
         self.rows_written = 0
+        self._batch(np.empty((0, len(self.columns))))  # the slow first conversion, before the first row
 
     def append(self, row: Sequence[float]) -> None:
         """Buffer one row (one value per column, in column order)."""
@@ -59,10 +62,13 @@ class TraceWriter:
             return
         matrix = np.asarray(self._rows, dtype=np.float64)
         self._rows = []
-        batch = pa.record_batch([pa.array(matrix[:, i]) for i in range(len(self.columns))], schema=self._schema)
-        self._writer.write_batch(batch)
+        self._writer.write_batch(self._batch(matrix))
         self._sink.flush()
         self.rows_written += matrix.shape[0]
+
+    def _batch(self, matrix: np.ndarray) -> pa.RecordBatch:
+        """The rows of matrix (n x columns) as a record batch."""
+        return pa.record_batch([pa.array(matrix[:, i]) for i in range(len(self.columns))], schema=self._schema)
 
     def close(self) -> None:
         self.flush()
