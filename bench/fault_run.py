@@ -10,9 +10,10 @@ Per scenario (JSON on stdout, a Markdown table with --markdown FILE):
     gap (the run of stale cycles with the oldest state), where the hold begins (watchdog 10 ms + at
     most one 1 ms cycle when the cycle runs on time); kill of the slave: from the kill to the master's "slave lost";
     drive heartbeat lost: from the drive's kill to the slave's detection;
-  torque_step_n: the largest change of the commanded torque in one 1 ms cycle (a row spanning
-    skipped deadlines counts per ms), from the injection to the end, on the station that stays up
-    (and on a restarted one), against TORQUE_STEP_LIMIT_N;
+  torque_step_n: the largest change that the blend in or out of the hold adds to the commanded torque in
+    one 1 ms cycle (a row spanning skipped deadlines counts per ms; the laws' own changes pass), from the
+    injection to the end, on the station that stays up (and on a restarted one), against
+    TORQUE_STEP_LIMIT_N;
   hold_cycles: slave cycles with the hold blend active (weight < 1) after the injection;
   trace_lost: samples a killed process ran but never wrote (kill time - its last row) x rate, plus
     rows dropped by any trace queue;
@@ -170,21 +171,19 @@ def torque_step_n(tr: dict[str, np.ndarray], column: str, after_unix_s: float) -
 
 
 def transition_step_n(tr: dict[str, np.ndarray], after_unix_s: float) -> float:
-    """Largest |change| per 1 ms cycle of the slave's torque while it moves in or out of the hold: rows
-    with the blend active, or the output not yet the law it moves to (the saturated controller's at
-    weight 1, the hold's damping at weight 0), and the row after each. The laws' own changes (the
-    controller's, or -damping x v_s following the robot) are not transitions."""
+    """Largest change per 1 ms cycle that moving in or out of the hold adds to the slave's torque: |du| less the
+    two laws' own changes (the clamped controller's, and -damping x v_s following the robot), which pass
+    through the blend, over the rows with the blend active and the row after each."""
     u, t, w = tr["u_s"], tr["t"], tr["hold_weight"]
     law = np.clip(tr["u_ctrl"], -SLAVE_MAX_FORCE_N, SLAVE_MAX_FORCE_N)
     hold = -HOLD.damping_nspm * tr["dx_s"]
-    moving = (tr["wall_time_s"] >= after_unix_s) & (
-        ((w > 0.0) & (w < 1.0)) | ((w == 1.0) & (np.abs(u - law) > 1e-9)) | ((w == 0.0) & (np.abs(u - hold) > 1e-9))
-    )
+    moving = (tr["wall_time_s"] >= after_unix_s) & (w > 0.0) & (w < 1.0)
     pairs = moving[:-1] | moving[1:]
     if not np.any(pairs):
         return 0.0
     periods = np.maximum(1.0, np.round(np.diff(t) * RATE_HZ))
-    return float(np.max((np.abs(np.diff(u)) / periods)[pairs]))
+    blend = np.abs(np.diff(u)) - np.abs(np.diff(law)) - np.abs(np.diff(hold))
+    return float(np.max((blend / periods)[pairs]))
 
 
 def slave_hold(tr: dict[str, np.ndarray], after_unix_s: float, stop_unix_s: float) -> dict[str, Any]:

@@ -37,16 +37,32 @@ def test_validation(kw, name):
         SafeHoldParams(**kw)
 
 
-def test_rate_limited_from_a_switch_until_caught_up():
-    """After a long gap the controller demands far more than the hold: 1 N per ms, then the law itself."""
+def test_the_blend_moves_the_torque_at_most_at_the_rate_limit():
+    """After a long gap the controller demands far more than the hold: the blend moves 1 N per ms."""
     h = SafeHold(SafeHoldParams(ramp_s=0.1, max_rate_n_per_s=1000.0), dt_s=1e-3)
     out = [h.torque(1e-3 * k, 150.0, 0.0, fresh=True) for k in range(300)]
     steps = [abs(b - a) for a, b in zip(out, out[1:], strict=False)]
     assert max(steps) <= 1.0 + 1e-9
-    assert out[-1] == 150.0 and not h.limiting
-    # caught up: the controller's own changes pass unlimited
+    assert out[-1] == 150.0 and h.weight == 1.0 and not h.blending
+    assert out.index(150.0) == pytest.approx(150, abs=1)  # 150 ms, not the 100 ms ramp
+    # blended in: the controller's own changes pass unlimited
     assert h.torque(0.300, 100.0, 0.0, fresh=True) == 100.0
-    # into the hold: limited again, down to the damping torque
+    # into the hold: 1 N per ms again, down to the damping torque
     back = [h.torque(0.301 + 1e-3 * k, 100.0, 0.0, fresh=False) for k in range(200)]
     assert max(abs(b - a) for a, b in zip([100.0, *back], back, strict=False)) <= 1.0 + 1e-9
-    assert back[-1] == 0.0 and h.holding and not h.limiting
+    assert back[-1] == 0.0 and h.holding and not h.blending
+
+
+def test_the_laws_own_changes_pass_through_the_blend():
+    """A short stall trips the watchdog at a pulse edge: while the weight comes back, the controller's rising
+    demand reaches the drive weighted, not clipped to the blend's rate."""
+    h = SafeHold(SafeHoldParams(ramp_s=0.1, max_rate_n_per_s=1000.0), dt_s=1e-3, start_held=False)
+    h.torque(0.0, 0.0, 0.0, fresh=True)
+    h.torque(1e-3, 0.0, 0.0, fresh=False)  # the watchdog trips once
+    w = h.weight
+    assert w == pytest.approx(0.99) and h.holding
+    demand = [20.0 * k for k in range(1, 6)]  # the law's response to the edge: 20 N per ms
+    out = [h.torque(1e-3 * (k + 2), u, 0.0, fresh=True) for k, u in enumerate(demand)]
+    weights_moved = [o / u for o, u in zip(out, demand, strict=True)]
+    assert all(0.99 <= x <= 1.0 for x in weights_moved)  # the demand itself, scaled by w alone
+    assert out[-1] > 0.99 * demand[-1]
