@@ -48,7 +48,7 @@ from teleop.scenario import Scenario
 STATION_FILES = tuple(f"{role}_{kind}" for role in ("master", "slave") for kind in ("trace.arrows", "summary.json"))
 LOOP_KEYS = (
     "rate_hz", "period_error_p50_us", "period_error_p99_us", "work_p50_us", "work_p99_us", "overruns", "cpu_percent",
-    "cycles",
+    "cycles", "overrun_fraction", "skipped_deadlines",  # the last two: what the engine replays (`Overruns.measured`)
 )  # fmt: skip
 
 

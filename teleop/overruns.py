@@ -10,7 +10,9 @@ the engine can replay a host's figures.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -26,6 +28,17 @@ class Overruns:
             raise ValueError(f"overruns.fraction: must be in [0, 0.9], got {self.fraction}")
         if not self.skipped_mean >= 1.0:
             raise ValueError(f"overruns.skipped_mean: must be >= 1, got {self.skipped_mean}")
+
+    @classmethod
+    def measured(cls, loops: Iterable[Mapping[str, Any]]) -> Overruns:
+        """The heavier load of a run's stations, from the `loop` of their summaries (`overrun_fraction`,
+        `overruns`, `skipped_deadlines`): the figures with which the engine replays the run's host."""
+        fraction, mean = 0.0, 1.0
+        for loop in loops:
+            fraction = max(fraction, float(loop["overrun_fraction"]))
+            if loop["overruns"]:
+                mean = max(mean, loop["skipped_deadlines"] / loop["overruns"])
+        return cls(min(fraction, 0.9), mean)
 
     def schedule(self, steps: int, seed: int, side: int) -> list[bool]:
         """For periods 0..steps-1, whether the side (0 master, 1 slave) runs its cycle (period 0 always)."""

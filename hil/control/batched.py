@@ -11,7 +11,7 @@ case's batched trace is the scalar engine's, bit for bit on this machine.
 
 Only the laws' constant-period form is batched: every step takes the control period (no overruns, as in
 the engine), and neither the paper's target adaptation nor a master target sent to the slave (`supports`
-is False with adaptation on). The paper's laws come in both forms, `law = "sampled"` (the default) and `"discrete"`
+is False with adaptation on). The paper's laws come in both forms, `law = "discrete"` (the default) and `"sampled"`
 (`hil.control.paper_discrete_master`, `paper_discrete_slave`); a scheme's `group(params)`
 splits its cases into lockstep groups that share a form (the paper's: the master's and the slave's law),
 and its make_master / make_slave pick the form of the group. With the constant period the discrete laws'

@@ -33,9 +33,9 @@ from hil.plant.world import Impedance
 class MasterControllerParams:
     """mass_bounds (kg) and damping_bounds (N s/m) of the device; target impedance (the environment's);
     eta1 > 0 (m/s^2) the reaching margin; reaching: boundary layer and fast reaching law; adaptation: the
-    target following the slave's environment estimate (off by default); law: "sampled" (this module's,
-    the default) or "discrete" (the design for the sampled loop, `hil.control.paper_discrete_master`, with
-    `discrete`)."""
+    target following the slave's environment estimate (off by default); law: "discrete" (the default: the
+    design for the sampled loop, `hil.control.paper_discrete_master`, with `discrete`) or "sampled" (this
+    module's, the paper's law as written)."""
 
     mass_bounds: Bounds = field(default_factory=lambda: Bounds(0.1, 0.9))
     damping_bounds: Bounds = field(default_factory=lambda: Bounds(0.1, 1.1))
@@ -43,7 +43,7 @@ class MasterControllerParams:
     eta1: float = 2.0
     reaching: ReachingLaw = field(default_factory=lambda: ReachingLaw(epsilon=1.0))
     adaptation: TargetAdaptationParams = field(default_factory=TargetAdaptationParams)
-    law: str = "sampled"
+    law: str = "discrete"
     discrete: DiscreteMasterParams = field(default_factory=DiscreteMasterParams)
 
     def __post_init__(self) -> None:

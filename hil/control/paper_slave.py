@@ -26,8 +26,8 @@ from hil.plant.world import Impedance
 class SlaveControllerParams:
     """mass_bounds (kg), damping_bounds (N s/m) of the robot; target: the impedance the master renders
     (used for the acceleration estimate of eq. 22); beta > 0, 1 < gamma < 2; eta2 > 0; reaching law; law:
-    "sampled" (this module's, the default) or "discrete" (the design for the sampled loop,
-    `hil.control.paper_discrete_slave`, with `discrete`)."""
+    "discrete" (the default: the design for the sampled loop, `hil.control.paper_discrete_slave`, with
+    `discrete`) or "sampled" (this module's, the paper's law as written)."""
 
     mass_bounds: Bounds = field(default_factory=lambda: Bounds(5.0, 5.0))
     damping_bounds: Bounds = field(default_factory=lambda: Bounds(1.0, 3.0))
@@ -36,7 +36,7 @@ class SlaveControllerParams:
     gamma: float = 1.5
     eta2: float = 2.0
     reaching: ReachingLaw = field(default_factory=lambda: ReachingLaw(epsilon=0.2))
-    law: str = "sampled"
+    law: str = "discrete"
     discrete: DiscreteSlaveParams = field(default_factory=DiscreteSlaveParams)
 
     def __post_init__(self) -> None:

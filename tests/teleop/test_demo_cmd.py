@@ -17,6 +17,7 @@ import rerun.chunk as rrc
 from hil.record.trace import read_trace
 from teleop.engine import simulate
 from teleop.hil_metrics import hil_figures
+from teleop.overruns import Overruns
 from teleop.scenario import Scenario
 from tests.teleop.figures import assert_png_of_a_run_figure, assert_run_figures, capture
 from tests.waiting import wait_for
@@ -57,10 +58,11 @@ def test_demo_writes_a_complete_run_directory(tmp_path, monkeypatch):
         assert loop["cycles"] == trace["t"].size and loop["cycles"] + loop["skipped_deadlines"] == deadlines, role
         assert loop["cycles"] > deadlines / 2, (role, loop)
     assert int(round(master["t"][-1] * 1e3)) + 1 == 6000
-    # the engine's figure for the same case (about 1 mm at 200 ms): measured 1.0-1.2x on a quiet host, up to
-    # 2.2x on a loaded or virtualised one whose stations overran 10-35 % of their cycles (their states older
-    # than T); 3x leaves room for that, a broken loop gives centimetres
-    ref = simulate(Scenario(delay_ms=200.0, duration_s=6.0)).metrics
+    # the engine's figure for the same case on a host that misses the deadlines these stations missed (their
+    # measured overruns, replayed by `teleop.overruns`): the default discrete laws' 0.04 mm on a quiet host,
+    # more as overruns widen their layers. Measured 1.0-1.3x quiet, 1.5-2.1x on a VM whose stations overran
+    # 2-18 % of their cycles (0.7-1.4x in three runs of this 6 s test); 3x leaves room, a broken loop gives mm to cm
+    ref = simulate(Scenario(delay_ms=200.0, duration_s=6.0, overruns=Overruns.measured(m["loop"].values()))).metrics
     assert m["position_error_rms_m"] < 3.0 * ref["position_error_rms_m"], (m["position_error_rms_m"], ref)
     entities = {str(c.entity_path) for c in rrc.RrdReader(str(out / "recording.rrd")).stream()}
     assert {"/master/x_m", "/slave/x_s", "/errors/e_p", "/errors/e_f", "/master/u_m", "/slave/u_s"} <= entities

@@ -28,8 +28,9 @@ def nominal():
 def test_default_sampled_timing_meets_targets(nominal, delay_ms):
     m = nominal[delay_ms].metrics
     assert m["stable"] and m["timing"] == "sampled" and m["control_rate_hz"] == 1000.0
-    assert m["position_error_rms_m"] <= 1e-3
-    assert m["force_error_rms_n"] <= 0.15
+    # the default discrete laws (docs/controllers.md: 0.039 mm and 0.048-0.049 N at both delays)
+    assert m["position_error_rms_m"] <= 0.2e-3
+    assert m["force_error_rms_n"] <= 0.08
     # smooth control: the switching term does not flip from sample to sample
     assert m["master_chattering_rms_n"] < 0.1 and m["slave_chattering_rms_n"] < 0.5
 

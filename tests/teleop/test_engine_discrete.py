@@ -15,14 +15,15 @@ from teleop.engine import simulate
 from teleop.overruns import Overruns
 from teleop.scenario import Scenario
 
-DISCRETE = {"controllers.paper.master.law": "discrete", "controllers.paper.slave.law": "discrete"}
+DISCRETE = {"controllers.paper.master.law": "discrete", "controllers.paper.slave.law": "discrete"}  # the default
+SAMPLED = {"controllers.paper.master.law": "sampled", "controllers.paper.slave.law": "sampled"}
 SHORT = 9.0  # s: two pulse edges (4 s and 8 s) after the warmup
 
 
 @pytest.fixture(scope="module")
 def runs():
     sc = Scenario(delay_ms=200.0, duration_s=SHORT)
-    return {"discrete": simulate(with_overrides(sc, DISCRETE)), "sampled": simulate(sc)}
+    return {"discrete": simulate(sc), "sampled": simulate(with_overrides(sc, SAMPLED))}
 
 
 def test_discrete_beats_sampled_at_1khz_and_meets_the_targets(runs):
@@ -70,8 +71,8 @@ def test_on_a_loaded_host_the_recovery_keeps_it_better_than_the_sampled_law():
     layer is thin again right after each stall and the slave falls into a limit cycle; with it (0.02 s) both
     errors stay below the plain sampled law's in the same case."""
     sc = Scenario(delay_ms=200.0, duration_s=SHORT, seed=1, overruns=Overruns(0.35, 2.3))
-    sampled = simulate(sc).metrics
-    discrete = simulate(with_overrides(sc, DISCRETE)).metrics
+    sampled = simulate(with_overrides(sc, SAMPLED)).metrics
+    discrete = simulate(sc).metrics
     no_recovery = {f"controllers.paper.{side}.discrete.recovery_s": 0.0 for side in ("master", "slave")}
     bare = simulate(with_overrides(sc, {**DISCRETE, **no_recovery})).metrics
     assert bare["position_error_rms_m"] > 5 * sampled["position_error_rms_m"]  # measured 9x

@@ -70,3 +70,12 @@ def test_a_side_that_skips_holds_its_values_and_its_peer_keeps_the_newest_sample
     k = np.arange(20, steps)
     k = k[runs_s[k]]
     assert np.array_equal(tr["x_m_delayed"][k], tr["x_m"][sent_at[k - 10]])
+
+
+def test_a_runs_measured_overruns_are_its_heavier_stations():
+    master = {"overrun_fraction": 0.05, "overruns": 50, "skipped_deadlines": 80}
+    slave = {"overrun_fraction": 0.08, "overruns": 80, "skipped_deadlines": 96}
+    assert Overruns.measured([master, slave]) == Overruns(0.08, 1.6)
+    quiet = {"overrun_fraction": 0.0, "overruns": 0, "skipped_deadlines": 0}
+    assert Overruns.measured([quiet, quiet]) == Overruns()
+    assert Overruns.measured([{"overrun_fraction": 0.95, "overruns": 10, "skipped_deadlines": 10}]).fraction == 0.9

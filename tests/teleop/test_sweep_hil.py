@@ -14,6 +14,7 @@ import rerun.chunk as rrc
 from hil.record.trace import read_trace
 from teleop.cli import main
 from teleop.engine import simulate
+from teleop.overruns import Overruns
 from teleop.scenario import Scenario
 from tests.teleop.figures import (
     SWEEP_PNG_SHAPE,
@@ -25,6 +26,8 @@ from tests.teleop.figures import (
     capture,
     station_run_plotted,
 )
+
+OVERRUN_KEYS = ("overrun_fraction", "overruns", "skipped_deadlines")
 
 
 def teleop(*args, timeout=240):
@@ -50,12 +53,14 @@ def test_hil_sweep_reports_measured_delays_per_case(tmp_path, monkeypatch, capsy
         # the settle time is excluded: the tracking window starts 0.5 s after the first fresh master data
         start, end = row["tracking_window_s"]
         assert 0.5 <= start < 0.5 + 1.0 + row["delay_ms"] * 1e-3 and end > start + 1.5
-        # against the offline engine on the same case and window (its window starts at T + warmup): about
-        # 0.6-0.9 mm. Measured unloaded 1.6x (0 ms) and 1.8x (200 ms): the stations' real-time start is in
-        # this short window; on a loaded or virtualised host (overruns in a quarter of the cycles) 3.3-6.5x;
-        # 8x leaves room for that, a broken loop gives centimetres
+        # against the offline engine on the same case and window (its window starts at T + warmup), on a host
+        # that misses the deadlines these stations missed (`teleop.overruns`): 0.02-0.08 mm with the default
+        # discrete laws, as the draws of the stalls vary over so short a window. Measured 0.5-2.0x on a VM
+        # (three runs); 8x leaves room for a loaded host, a broken loop gives millimetres to centimetres
         delay_s, t_op = row["delay_ms"] * 1e-3, row["operator_start_s"]  # the emulated operator's start
-        ref = simulate(Scenario(delay_ms=row["delay_ms"], duration_s=end - t_op + delay_s, warmup_s=start - t_op))
+        loops = [{k: row[f"loop.{role}.{k}"] for k in OVERRUN_KEYS} for role in ("master", "slave")]
+        ref = simulate(Scenario(delay_ms=row["delay_ms"], duration_s=end - t_op + delay_s, warmup_s=start - t_op,
+                                overruns=Overruns.measured(loops)))  # fmt: skip
         assert row["position_error_rms_m"] < 8.0 * ref.metrics["position_error_rms_m"], (row, ref.metrics)
     assert zero["measured_delay_ms.p50"] < 5.0
     assert 200.0 <= two_hundred["measured_delay_ms.p50"] < 205.0

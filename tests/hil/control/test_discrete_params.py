@@ -10,7 +10,7 @@ from hil.control.paper_slave import SlaveControllerParams
 
 
 def test_defaults_are_pinned():
-    assert MasterControllerParams().law == "sampled" and SlaveControllerParams().law == "sampled"
+    assert MasterControllerParams().law == "discrete" and SlaveControllerParams().law == "discrete"
     assert DiscreteMasterParams() == DiscreteMasterParams(
         delay_periods=1, contraction=0.0, margin=0.5, integral=0.1, recovery_s=0.02
     )
