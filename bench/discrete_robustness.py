@@ -3,7 +3,7 @@
 Draws --plants true plants uniformly inside the bounds the laws are designed for (master device mass and
 damping in [controllers.paper.master] mass_bounds and damping_bounds, slave robot's in the slave's), from a
 fixed --seed, and runs each through the offline engine with the discrete design (`law = "discrete"`)
-and the plain sampled law (`law = "sampled"`, the default). Prints JSON: per plant its parameters, stability
+and the plain sampled law (`law = "sampled"`). Prints JSON: per plant its parameters, stability
 and the rms errors of both laws; then how many were stable and the worst errors.
 Run: .venv/bin/python bench/discrete_robustness.py [--plants 50] [--duration 5] [--rate 1000] [--delay-ms 200]
 """
