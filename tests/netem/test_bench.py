@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import json
 
-from tests.netem.helpers import free_port, netem
+from tests.netem.helpers import free_port_block, netem
 
 
 def test_bench_smoke_writes_json_and_table(tmp_path) -> None:
     out = tmp_path / "b.json"
     done = netem("bench", "--delays-ms", "0,5", "--count", "100", "--mechanisms", "direct,proxy,playout",
-                 "--port-base", str(free_port()), "--json", str(out), timeout=120)
+                 "--port-base", str(free_port_block(2 * 5)), "--json", str(out), timeout=120)  # 2 per point
     assert done.returncode == 0, done.stderr
     result = json.loads(out.read_text())
     assert json.loads(done.stdout) == result

@@ -51,13 +51,17 @@ def test_demo_writes_a_complete_run_directory(tmp_path, monkeypatch):
     for role, trace in (("master", master), ("slave", slave)):
         loop = json.loads((out / f"{role}_summary.json").read_text())["loop"]
         # every cycle wrote one row, and cycles plus skipped deadlines are every deadline of the station's
-        # time (1 kHz); the master runs the 6 s. A loaded machine overruns and skips deadlines (unloaded:
-        # 5 %); a VM whose hypervisor took a quarter of its CPU skipped 39 % (28 % of the cycles overran):
-        # at least half run.
-        deadlines = int(round(trace["t"][-1] * 1e3)) + 1
-        assert loop["cycles"] == trace["t"].size and loop["cycles"] + loop["skipped_deadlines"] == deadlines, role
+        # time (1 kHz): those up to its last row, and those a last overrun skipped after it. A loaded machine
+        # overruns and skips deadlines (unloaded: 5 %); a VM whose hypervisor took a quarter of its CPU
+        # skipped 39 % (28 % of the cycles overran): at least half run.
+        up_to_last_row = int(round(trace["t"][-1] * 1e3)) + 1
+        deadlines = loop["cycles"] + loop["skipped_deadlines"]
+        assert loop["cycles"] == trace["t"].size and deadlines >= up_to_last_row, (role, loop)
         assert loop["cycles"] > deadlines / 2, (role, loop)
-    assert int(round(master["t"][-1] * 1e3)) + 1 == 6000
+    # the master runs the 6 s: 6000 deadlines, its last row no further from the end than its skipped deadlines
+    master_loop = json.loads((out / "master_summary.json").read_text())["loop"]
+    assert master_loop["cycles"] + master_loop["skipped_deadlines"] == 6000
+    assert 6000 - int(round(master["t"][-1] * 1e3)) - 1 <= max(0, master_loop["skipped_deadlines"])
     # the engine's figure for the same case on a host that misses the deadlines these stations missed (their
     # measured overruns, replayed by `teleop.overruns`): the default discrete laws' 0.04 mm on a quiet host,
     # more as overruns widen their layers. Measured 1.0-1.3x quiet, 1.5-2.1x on a VM whose stations overran
