@@ -39,13 +39,13 @@ from typing import Any
 
 import numpy as np
 
+from hil.analysis.hold_transitions import blend_steps_per_ms
 from hil.can402.client import DriveClient
 from hil.config import to_toml
 from hil.record.trace import read_trace
 from hil.runtime.safe_hold import SafeHoldParams
 from hil.runtime.station import DRIVE_HEARTBEAT_S, DRIVE_LOST_HEARTBEATS, EXIT_DRIVE_LOST
 from netem.control import request
-from slave_station.config import default_slave_drive
 from teleop.demo_cmd import Processes, free_port
 from teleop.scenario import Scenario
 
@@ -55,7 +55,6 @@ WATCHDOG_MS = 10.0  # hil.runtime.safe_hold default watchdog_s
 CYCLE_MS = 1000.0 / RATE_HZ
 MASTER_SLAVE_TIMEOUT_MS = 100.0  # master_station.station MasterRole slave_timeout_s
 HOLD = SafeHoldParams()
-SLAVE_MAX_FORCE_N = default_slave_drive().rated_force_n * default_slave_drive().max_torque_permille / 1000.0
 TORQUE_STEP_LIMIT_N = HOLD.max_rate_n_per_s / RATE_HZ + 1e-6  # per 1 ms cycle, in and out of the hold
 RPDO_DEADLINE_MS = inspect.signature(DriveClient).parameters["rpdo_deadline_s"].default * 1e3
 STALL_MARGIN_MS = 10.0
@@ -171,19 +170,15 @@ def torque_step_n(tr: dict[str, np.ndarray], column: str, after_unix_s: float) -
 
 
 def transition_step_n(tr: dict[str, np.ndarray], after_unix_s: float) -> float:
-    """Largest change per 1 ms cycle that moving in or out of the hold adds to the slave's torque: |du| less the
-    two laws' own changes (the clamped controller's, and -damping x v_s following the robot), which pass
-    through the blend, over the rows with the blend active and the row after each."""
-    u, t, w = tr["u_s"], tr["t"], tr["hold_weight"]
-    law = np.clip(tr["u_ctrl"], -SLAVE_MAX_FORCE_N, SLAVE_MAX_FORCE_N)
-    hold = -HOLD.damping_nspm * tr["dx_s"]
+    """Largest change per 1 ms cycle that moving in or out of the hold adds to the slave's torque
+    (`blend_steps_per_ms`: the laws' own changes pass through the blend), over the rows with the blend active
+    and the row after each."""
+    w = tr["hold_weight"]
     moving = (tr["wall_time_s"] >= after_unix_s) & (w > 0.0) & (w < 1.0)
     pairs = moving[:-1] | moving[1:]
     if not np.any(pairs):
         return 0.0
-    periods = np.maximum(1.0, np.round(np.diff(t) * RATE_HZ))
-    blend = np.abs(np.diff(u)) - np.abs(np.diff(law)) - np.abs(np.diff(hold))
-    return float(np.max((blend / periods)[pairs]))
+    return float(np.max(blend_steps_per_ms(tr, HOLD.damping_nspm)[pairs]))
 
 
 def slave_hold(tr: dict[str, np.ndarray], after_unix_s: float, stop_unix_s: float) -> dict[str, Any]:

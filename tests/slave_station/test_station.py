@@ -10,11 +10,14 @@ import time
 import numpy as np
 import pytest
 
+from hil.analysis.hold_transitions import blend_steps_per_ms
 from hil.net import wire
 from hil.net.zenoh_session import open_session
 from hil.record.trace import read_trace
 from hil.runtime.safe_hold import SafeHoldParams
 from tests.waiting import wait_for as wait_until
+
+HOLD = SafeHoldParams()  # the blend moves the torque at most max_rate_n_per_s, 1 N per ms, reached when it acts
 
 
 def wait_for(path, timeout_s=20.0):
@@ -31,16 +34,6 @@ def rows(path) -> dict[str, np.ndarray]:
         return read_trace(path)
     except (ValueError, OSError):  # not there yet, or its schema not yet on disk
         return {"t": np.empty(0), "rx_age_ms": np.empty(0)}
-
-
-def blend_steps_per_ms(tr: dict[str, np.ndarray]) -> np.ndarray:
-    """Per row after the first: what the safe hold's blend added to the change of the slave's torque, per 1 ms
-    (an overrun makes a longer cycle, and the ramp runs on time): |du| less the two laws' own changes, which
-    pass through the blend (the clamped controller's u_ctrl, the hold's damping times the change of velocity).
-    The blend moves the torque at most 1 N per ms (SafeHoldParams.max_rate_n_per_s), reached when it acts."""
-    hold = SafeHoldParams()
-    own = np.abs(np.diff(tr["u_ctrl"])) + hold.damping_nspm * np.abs(np.diff(tr["dx_s"]))
-    return (np.abs(np.diff(tr["u_s"])) - own) / (np.diff(tr["t"]) * 1e3)
 
 
 def test_watchdog_holds_then_resumes_after_master_restart(launcher, tmp_path):
@@ -96,7 +89,7 @@ def test_watchdog_holds_then_resumes_after_master_restart(launcher, tmp_path):
     assert np.all(w[after_kill & (age > 10.0 + 100.0 + 5.0) & (age < 500.0)] == 0.0)
     window = (t > t_last - 0.01) & (t < t_last + 0.2)
     # no torque step entering the hold
-    steps = blend_steps_per_ms(tr)[window[1:]]
+    steps = blend_steps_per_ms(tr, HOLD.damping_nspm)[window[1:]]
     assert steps.max() <= 1.0 + 1e-6, f"torque step of {steps.max():.3f} N per ms entering the hold"
     # resumed with the second master: tracking again (full weight) for a while after the gap
     assert np.count_nonzero(w[first:] == 1.0) > 1000
@@ -224,5 +217,5 @@ def test_a_one_second_outage_is_held_and_left_without_a_torque_step(launcher, tm
     assert np.all(w[after & (age >= 10.0)] < 1.0), "a cycle with a stale master state did not hold"
     assert np.count_nonzero(after & (w == 0.0)) > 300, "never fully held"
     assert np.any((tr["wall_time_s"] > t_outage + 1.0) & (tr["wall_time_s"] < t_stop) & (w == 1.0)), "no resume"
-    steps = blend_steps_per_ms(tr)[after[1:] & (w[1:] < 1.0)]
+    steps = blend_steps_per_ms(tr, HOLD.damping_nspm)[after[1:] & (w[1:] < 1.0)]
     assert steps.max() <= 1.0 + 1e-6, f"torque step of {steps.max():.3f} N per ms in or out of the hold"
