@@ -27,6 +27,7 @@ from typing import Any
 
 from hil.cli_errors import UsageError, int_in, positive_float, rerun_url
 from hil.config import to_toml
+from hil.runtime.scheduling import RT_PRIORITY
 from teleop.child import popen_options
 from teleop.rundir import InUse, new_run_dir, summary_table, write_json, writing
 from teleop.scenario import Scenario
@@ -59,6 +60,9 @@ def register(sub: Any) -> None:
     p.add_argument("--netem-rt-priority", type=int_in(0, 99), default=0, metavar="N",
                    help="SCHED_FIFO priority of the netem proxy's threads (0: normal scheduling; needs CAP_SYS_NICE): "
                    "on a loaded host its releases stay on time")  # fmt: skip
+    p.add_argument("--rt-priority", type=int_in(0, 99), default=RT_PRIORITY, metavar="N",
+                   help=f"SCHED_FIFO priority of the stations' control threads ({RT_PRIORITY}; 0: normal scheduling; "
+                   "needs CAP_SYS_NICE, else normal scheduling and a note in their logs)")  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(run=run)
 
@@ -201,7 +205,7 @@ def run(args: argparse.Namespace) -> int:
             (run_dir / "scenario.toml").write_text(to_toml(sc))
             status = run_processes(
                 sc, run_dir, start_timeout, local_topology(), args.mechanism, args.rerun_connect, tls_dir,
-                args.netem_rt_priority,
+                args.netem_rt_priority, args.rt_priority,
             )  # fmt: skip
             metrics = hil_metrics(sc, run_dir, status)
             write_json(run_dir / "metrics.json", metrics)
@@ -233,12 +237,13 @@ def run_processes(
     rerun_connect: str | None = None,
     tls_dir: Path | None = None,
     netem_rt_priority: int = 0,
+    rt_priority: int = RT_PRIORITY,
 ) -> str:
     """Run netem (proxy mechanism), slave and master; return "completed", "interrupted" or "failed: <reason>".
 
     With tls_dir the stations use mutual TLS and access control (`secured_station_args`) on the tcp/
     addresses of the topology; the proxy forwards the TLS bytes unchanged. netem_rt_priority: the proxy's
-    `--rt-priority` (0: off)."""
+    `--rt-priority` (0: off); rt_priority: the stations' (0: off)."""
     procs = Processes(run_dir)
     wrap = topo.wrappers
     prefix = f"teleop/{run_dir.name}".replace(" ", "_")
@@ -247,6 +252,7 @@ def run_processes(
     common = [
         "--config", str(run_dir / "scenario.toml"), "--out", str(run_dir), "--prefix", prefix,
         "--expected-delay-ms", f"{sc.delay_ms}", "--peer-timeout", f"{start_timeout_s}",
+        "--rt-priority", str(rt_priority),
     ]  # fmt: skip
     if mechanism == "playout":
         common += ["--playout-delay-ms", f"{sc.delay_ms}"]

@@ -23,6 +23,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 
 from hil.record.trace import TraceWriter
+from hil.runtime.scheduling import try_sched_fifo
 
 PR_SET_TIMERSLACK = 29
 M_ARENA_MAX = -8  # glibc mallopt parameter
@@ -56,15 +57,6 @@ def limit_malloc_arenas(count: int = 2) -> bool:
         return False
 
 
-def try_sched_fifo(priority: int) -> str:
-    """Try SCHED_FIFO at `priority` for the calling thread; return a note of what was obtained."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (OSError, AttributeError) as exc:
-        return f"SCHED_OTHER (SCHED_FIFO refused: {exc})"
-    return f"SCHED_FIFO {priority}"
-
-
 class CycleLoop:
     """Run `cycle(k, deadline_ns)` at `rate_hz` on absolute deadlines until stop() or `duration_s`.
 
@@ -73,7 +65,8 @@ class CycleLoop:
     handler or another thread. `switch_interval_s` lowers the interpreter's GIL switch interval
     while running (process-wide; restored after), so other Python threads cannot hold the GIL for
     the default 5 ms when the control thread wakes; None leaves it alone. `fifo_priority` asks for
-    SCHED_FIFO (falls back silently; see `sched`).
+    SCHED_FIFO for the calling thread while it runs (falls back silently; see `sched`; the thread's
+    scheduling is restored after): the processes sharing the cores then no longer preempt the cycle.
     """
 
     def __init__(
@@ -122,6 +115,7 @@ class CycleLoop:
         """Run in the calling thread until stopped; return `stats()`. Exceptions of the cycle propagate."""
         self._reset_stats()
         set_timer_slack_ns(1)
+        old_sched = os.sched_getscheduler(0), os.sched_getparam(0)
         self.sched = "SCHED_OTHER" if self.fifo_priority is None else try_sched_fifo(self.fifo_priority)
         old_switch = sys.getswitchinterval()
         if self.switch_interval_s is not None:
@@ -163,6 +157,8 @@ class CycleLoop:
             self._thread_cpu_s = time.thread_time() - thread_cpu0
             self._process_cpu_s = time.process_time() - process_cpu0
             sys.setswitchinterval(old_switch)
+            if self.sched.startswith("SCHED_FIFO"):
+                os.sched_setscheduler(0, *old_sched)
         return self.stats()
 
     def _wait_until(self, deadline: int, spin: int) -> None:

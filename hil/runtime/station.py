@@ -39,6 +39,7 @@ from hil.cli_errors import (
     can_interface,
     can_log_file,
     delay_ms,
+    int_in,
     key_prefix,
     non_negative_float,
     positive_float,
@@ -71,6 +72,7 @@ from hil.net.link_security import (
 )
 from hil.net.wire import DEFAULT_PREFIX
 from hil.net.zenoh_session import endpoint_arg, make_config, open_session
+from hil.runtime.scheduling import RT_PRIORITY
 
 if TYPE_CHECKING:
     from hil.runtime.loop import CycleLoop
@@ -150,6 +152,7 @@ class StationOptions:
     rerun_save: bool
     rerun_recording_id: str | None
     spin_us: float
+    rt_priority: int
 
 
 def build_parser(role: str) -> OneLineArgumentParser:
@@ -196,6 +199,11 @@ def build_parser(role: str) -> OneLineArgumentParser:
         "--spin-us", type=non_negative_float, default=SPIN_US, metavar="US",
         help=f"busy-wait the last US before each deadline ({SPIN_US:g}); more is steadier but costs CPU",
     )  # fmt: skip
+    p.add_argument(
+        "--rt-priority", type=int_in(0, 99), default=RT_PRIORITY, metavar="N",
+        help=f"SCHED_FIFO priority of the control thread ({RT_PRIORITY}; 0: normal scheduling; needs CAP_SYS_NICE, "
+        "else normal scheduling and a note in the log): the other processes on the cores no longer delay its cycles",
+    )  # fmt: skip
     p.add_argument("--rerun-connect", type=rerun_url, metavar="URL", help="log live to a Rerun viewer (rerun+http://HOST:9876/proxy)")
     p.add_argument("--rerun-save", action="store_true", help="log to <out>/<role>.rrd at full rate")
     p.add_argument("--rerun-recording-id", metavar="ID", help="Rerun recording id (default: the --prefix)")
@@ -239,6 +247,7 @@ def parse_options(role: str, argv: Sequence[str] | None) -> tuple[StationOptions
         rerun_save=args.rerun_save,
         rerun_recording_id=args.rerun_recording_id,
         spin_us=args.spin_us,
+        rt_priority=args.rt_priority,
     )
     return opts, args
 
@@ -534,7 +543,10 @@ def _run_loop(
         device.write(torque)
         trace.put((*row, fb.torque_n, float(fb.statusword), loop.late_ns * 1e-3, time.time()))
 
-    loop = CycleLoop(cycle, role.rate_hz, duration_s=opts.duration_s, spin_us=opts.spin_us)
+    loop = CycleLoop(
+        cycle, role.rate_hz, duration_s=opts.duration_s, spin_us=opts.spin_us,
+        fifo_priority=opts.rt_priority or None,
+    )  # fmt: skip
     loop_holder.append(loop)
     if stop.is_set():
         loop.stop()
@@ -543,10 +555,13 @@ def _run_loop(
         stats = loop.run()
     finally:
         trace.close()
+    if opts.rt_priority and not loop.sched.startswith("SCHED_FIFO"):
+        _log(role.role, f"note: the control thread ran with {loop.sched}")
     return {
         **({"peer_mismatch": mismatch[0]} if mismatch else {}),
         "loop_start_unix_s": loop_start_unix_s,
         "loop": stats,
+        "scheduling": loop.sched,
         "trace_rows": writer.rows_written,
         "trace_dropped": trace.dropped,
         **(dict(zip(("drive_lost_t_s", "drive_lost_unix_s", "drive_silent_ms", "drive_lost_cycle_late_ms"),

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import signal
 import subprocess
@@ -19,6 +18,7 @@ from teleop.engine import simulate
 from teleop.hil_metrics import hil_figures
 from teleop.overruns import Overruns
 from teleop.scenario import Scenario
+from tests.scheduling import fifo_allowed
 from tests.teleop.figures import assert_png_of_a_run_figure, assert_run_figures, capture
 from tests.waiting import wait_for
 
@@ -58,6 +58,9 @@ def test_demo_writes_a_complete_run_directory(tmp_path, monkeypatch):
         deadlines = loop["cycles"] + loop["skipped_deadlines"]
         assert loop["cycles"] == trace["t"].size and deadlines >= up_to_last_row, (role, loop)
         assert loop["cycles"] > deadlines / 2, (role, loop)
+        scheduling = json.loads((out / f"{role}_summary.json").read_text())["scheduling"]
+        expected = "SCHED_FIFO 50" if fifo_allowed() else "SCHED_OTHER (SCHED_FIFO refused"
+        assert scheduling.startswith(expected), (role, scheduling)
     # the master runs the 6 s: 6000 deadlines, its last row no further from the end than its skipped deadlines
     master_loop = json.loads((out / "master_summary.json").read_text())["loop"]
     assert master_loop["cycles"] + master_loop["skipped_deadlines"] == 6000
@@ -170,16 +173,6 @@ def test_secured_demo_runs_over_mutual_tls_through_the_proxy(tmp_path, make_cert
         f"teleop demo: error: argument --tls-dir: {tmp_path / 'none' / 'ca.pem'} is missing "
         f"(make them: scripts/make_certs.sh {tmp_path / 'none'})"
     ]
-
-
-def fifo_allowed() -> bool:
-    """Whether this process may use SCHED_FIFO (root or CAP_SYS_NICE): tried and undone."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-    except PermissionError:
-        return False
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-    return True
 
 
 def test_demo_runs_the_proxy_in_sched_fifo_when_asked(tmp_path):

@@ -12,6 +12,7 @@ import pytest
 
 from hil.record.trace import TraceWriter, read_trace
 from hil.runtime.loop import CycleLoop, TraceQueue, limit_malloc_arenas
+from tests.scheduling import fifo_allowed
 
 STATS_KEYS = {"rate_hz", "period_error_p50_us", "period_error_p99_us", "overruns", "cpu_percent"}
 
@@ -124,6 +125,38 @@ def test_cycle_exception_propagates_and_restores_switch_interval() -> None:
         loop.run()
     assert loop.stats()["cycles"] == 4
     assert sys.getswitchinterval() == before
+
+
+def _in_thread(fn):  # the scheduling of pytest's own thread stays as it is, whatever fn does to its thread
+    out: list = []
+    t = threading.Thread(target=lambda: out.append(fn()))
+    t.start()
+    t.join()
+    return out[0]
+
+
+@pytest.mark.skipif(not fifo_allowed(), reason="SCHED_FIFO needs root or CAP_SYS_NICE")
+def test_fifo_priority_holds_during_the_cycles_and_is_restored_after() -> None:
+    def run() -> tuple[str, set[int], int]:
+        seen: set[int] = set()
+        loop = CycleLoop(lambda k, d: seen.add(os.sched_getscheduler(0)), rate_hz=500.0, duration_s=0.05,
+                         fifo_priority=7)  # fmt: skip
+        loop.run()
+        return loop.sched, seen, os.sched_getscheduler(0)
+
+    sched, during, after = _in_thread(run)
+    assert sched == "SCHED_FIFO 7" and during == {os.SCHED_FIFO}
+    assert after == os.SCHED_OTHER
+
+
+@pytest.mark.skipif(fifo_allowed(), reason="SCHED_FIFO is allowed here: nothing is refused")
+def test_a_refused_fifo_priority_runs_with_normal_scheduling_and_says_why() -> None:
+    def run() -> tuple[str, dict[str, float]]:
+        loop = CycleLoop(lambda k, d: None, rate_hz=500.0, duration_s=0.05, fifo_priority=7)
+        return loop.sched, loop.run()
+
+    sched, stats = _in_thread(run)
+    assert sched.startswith("SCHED_OTHER (SCHED_FIFO refused:") and stats["cycles"] > 0
 
 
 def test_bad_arguments() -> None:

@@ -186,6 +186,14 @@ def test_stations_with_different_controllers_refuse_each_other(launcher, tmp_pat
     assert summary["drive"]["faults"] == 0
 
 
+def test_the_control_thread_asks_for_sched_fifo_50_unless_told_otherwise(capsys):
+    assert parse_options("master", [])[0].rt_priority == 50
+    assert parse_options("slave", ["--rt-priority", "0"])[0].rt_priority == 0
+    with pytest.raises(SystemExit) as exc:
+        parse_options("slave", ["--rt-priority", "100"])
+    assert exc.value.code == 2 and "--rt-priority: must be in 0..99, got 100" in capsys.readouterr().err
+
+
 def test_unknown_controller_option_is_one_line():
     r = subprocess.run([sys.executable, "-m", "master_station", "--controller", "pd"], capture_output=True, text=True,
                        timeout=60)  # fmt: skip
