@@ -3,7 +3,7 @@
 Scenarios, each for --seconds at --rate:
   trivial        the cycle does nothing
   work           the cycle computes for about --work-us
-  work_trace     work + one 16-column row per cycle to a TraceQueue (writer thread, Arrow file)
+  work_trace     work + one row of --columns (16) per cycle to a TraceQueue (writer thread, Arrow file)
   work_trace_zenoh  work_trace + a PeerLink publishing its state every cycle to a second
                  in-process session on loopback (its Zenoh callbacks compete for the GIL)
 
@@ -27,8 +27,6 @@ from hil.net.wire import MasterState
 from hil.net.zenoh_session import open_session
 from hil.record.trace import TraceWriter
 from hil.runtime.loop import CycleLoop, TraceQueue
-
-COLUMNS = [f"c{i}" for i in range(16)]
 
 
 def busy(work_ns: int) -> float:
@@ -55,13 +53,16 @@ def main() -> None:
     p.add_argument("--spin-us", type=float, default=100.0)
     p.add_argument("--fifo", type=int, default=None, help="SCHED_FIFO priority (default: SCHED_OTHER)")
     p.add_argument("--scenarios", default="trivial,work,work_trace,work_trace_zenoh")
+    p.add_argument("--columns", type=int, default=16, help="columns of the trace rows (a station's: about 45)")
     args = p.parse_args()
+    columns = [f"c{i}" for i in range(args.columns)]
     work_ns = int(args.work_us * 1000)
     out: dict[str, object] = {
         "rate_hz_target": args.rate,
         "seconds": args.seconds,
         "work_us": args.work_us,
         "spin_us": args.spin_us,
+        "columns": args.columns,
         "cpus": os.cpu_count(),
         "loadavg_before": os.getloadavg()[0],
     }
@@ -72,11 +73,11 @@ def main() -> None:
         if "work" in wanted:
             out["work"] = run(lambda k, d: busy(work_ns), args)
         if "work_trace" in wanted:
-            queue = TraceQueue(TraceWriter(Path(tmp) / "a.arrows", COLUMNS, flush_every_s=0.2))
+            queue = TraceQueue(TraceWriter(Path(tmp) / "a.arrows", columns, flush_every_s=0.2))
 
             def traced(k: int, d: int) -> None:
                 busy(work_ns)
-                queue.put((float(k),) * 16)
+                queue.put((float(k),) * args.columns)
 
             out["work_trace"] = run(traced, args)
             queue.close()
@@ -89,7 +90,7 @@ def main() -> None:
             tx_session = open_session(connect=[endpoint])
             rx = PeerLink(rx_session, "slave", prefix="teleop/bench")
             tx = PeerLink(tx_session, "master", prefix="teleop/bench")
-            queue = TraceQueue(TraceWriter(Path(tmp) / "b.arrows", COLUMNS, flush_every_s=0.2))
+            queue = TraceQueue(TraceWriter(Path(tmp) / "b.arrows", columns, flush_every_s=0.2))
             try:
                 deadline = time.monotonic() + 10
                 while not rx.peer_alive and time.monotonic() < deadline:
@@ -99,7 +100,7 @@ def main() -> None:
                     rx.take()
                     busy(work_ns)
                     tx.publish(MasterState(k * 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0))
-                    queue.put((float(k),) * 16)
+                    queue.put((float(k),) * args.columns)
 
                 stats = run(linked, args)
                 time.sleep(0.2)
