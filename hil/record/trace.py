@@ -4,11 +4,8 @@ A trace is an Apache Arrow IPC stream (`.arrows`) of float64 columns. Rows are b
 as one record batch every `flush_every_s` seconds of wall time (or `batch_rows` rows); a stream cut
 short by a kill, between batches or in the middle of one, is still readable up to its last complete
 batch (`read_trace` does that; `read_trace_closed` also tells whether the writer closed the stream).
-The writer holds the GIL only in short pieces, since a station's control thread waits for it: rows are
-converted to numpy `CHUNK_ROWS` at a time as they come (about 0.06 ms each), and a batch is assembled column
-by column; converting 500 rows of 45 columns in one call held it 1.2 ms, and every flush made the control
-thread overrun. It makes one empty batch when it opens: Arrow's first conversion in a process takes about
-20 ms with the GIL held, which at the first flush stalled a station's control thread that long.
+The writer makes one empty batch when it opens: Arrow's first conversion in a process takes about 20 ms
+with the GIL held, which at the first flush stalled a station's control thread that long.
 pyarrow comes with rerun-sdk; any Arrow reader (pandas, polars, DuckDB, R, C++) opens the file.
 """
 
@@ -20,8 +17,6 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-
-CHUNK_ROWS = 32  # rows per conversion to numpy
 
 
 class TraceWriter:
@@ -39,35 +34,18 @@ class TraceWriter:
         self._schema = pa.schema([(c, pa.float64()) for c in self.columns])
         self._sink = pa.OSFile(str(self.path), "wb")
         self._writer = pa.ipc.new_stream(self._sink, self._schema)
-        self._rows: list[Sequence[float]] = []  # not yet converted
-        self._chunks: list[np.ndarray] = []  # converted, columns x rows each
-        self._buffered = 0
+        self._rows: list[Sequence[float]] = []
         self._flush_every_s = flush_every_s
         self._batch_rows = batch_rows
         self._last_flush = time.monotonic()
         self.rows_written = 0
-        self._batch([np.empty((len(self.columns), 0))])  # the slow first conversion, before the first row
+        self._batch(np.empty((0, len(self.columns))))  # the slow first conversion, before the first row
 
     def append(self, row: Sequence[float]) -> None:
         """Buffer one row (one value per column, in column order)."""
         self._rows.append(row)
-        self._buffered += 1
-        if len(self._rows) >= CHUNK_ROWS:
-            self._convert()
-        if self._buffered >= self._batch_rows or time.monotonic() - self._last_flush >= self._flush_every_s:
+        if len(self._rows) >= self._batch_rows or time.monotonic() - self._last_flush >= self._flush_every_s:
             self.flush()
-
-    def _convert(self) -> None:
-        """Move the rows not yet converted into a chunk (columns x rows); ValueError for a row of the wrong length."""
-        rows, self._rows = self._rows, []
-        try:
-            chunk = np.asarray(rows, dtype=np.float64)
-        except ValueError:
-            chunk = np.empty(0)  # rows of several lengths
-        if chunk.ndim != 2 or chunk.shape[1] != len(self.columns):
-            self._buffered -= len(rows)
-            raise ValueError(f"trace rows must have {len(self.columns)} values: {sorted({len(r) for r in rows})} given")
-        self._chunks.append(np.ascontiguousarray(chunk.T))
 
     def write_columns(self, data: dict[str, np.ndarray]) -> None:
         """Write whole columns at once as one batch (after flushing buffered rows)."""
@@ -80,21 +58,17 @@ class TraceWriter:
     def flush(self) -> None:
         """Write the buffered rows as one record batch and push it to the OS."""
         self._last_flush = time.monotonic()
-        if self._rows:
-            self._convert()
-        if not self._chunks:
+        if not self._rows:
             return
-        chunks, self._chunks, n = self._chunks, [], self._buffered
-        self._buffered = 0
-        self._writer.write_batch(self._batch(chunks))
+        matrix = np.asarray(self._rows, dtype=np.float64)
+        self._rows = []
+        self._writer.write_batch(self._batch(matrix))
         self._sink.flush()
-        self.rows_written += n
+        self.rows_written += matrix.shape[0]
 
-    def _batch(self, chunks: list[np.ndarray]) -> pa.RecordBatch:
-        """The chunks (columns x rows each) as one record batch, assembled a column at a time."""
-        return pa.record_batch(
-            [pa.array(np.concatenate([c[i] for c in chunks])) for i in range(len(self.columns))], schema=self._schema
-        )
+    def _batch(self, matrix: np.ndarray) -> pa.RecordBatch:
+        """The rows of matrix (n x columns) as a record batch."""
+        return pa.record_batch([pa.array(matrix[:, i]) for i in range(len(self.columns))], schema=self._schema)
 
     def close(self) -> None:
         self.flush()

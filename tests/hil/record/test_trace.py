@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from hil.record.trace import CHUNK_ROWS, TraceWriter, read_trace, read_trace_closed
+from hil.record.trace import TraceWriter, read_trace, read_trace_closed
 
 
 def test_rows_and_columns_round_trip(tmp_path):
@@ -13,27 +13,6 @@ def test_rows_and_columns_round_trip(tmp_path):
     d = read_trace(p)
     assert d["a"].tolist() == list(range(10)) + [0, 1, 2]
     assert w.rows_written == 13
-
-
-def test_rows_converted_in_chunks_keep_their_order_across_batches(tmp_path):
-    p = tmp_path / "t.arrows"
-    n = 3 * CHUNK_ROWS + 5  # whole chunks and a part, flushed in two batches, one not on a chunk boundary
-    with TraceWriter(p, ["k", "x"]) as w:
-        for i in range(n):
-            w.append((float(i), -0.5 * i))
-            if i == CHUNK_ROWS + 3:
-                w.flush()
-    d = read_trace(p)
-    assert d["k"].tolist() == list(range(n)) and d["x"].tolist() == [-0.5 * i for i in range(n)]
-    assert w.rows_written == n
-
-
-def test_a_row_of_the_wrong_length_is_refused(tmp_path):
-    w = TraceWriter(tmp_path / "t.arrows", ["a", "b"])
-    for _ in range(CHUNK_ROWS - 1):
-        w.append((1.0, 2.0))
-    with pytest.raises(ValueError, match="trace rows must have 2 values"):
-        w.append((1.0,))
 
 
 def test_a_truncated_stream_keeps_its_complete_batches(tmp_path):
