@@ -143,6 +143,7 @@ def hil_metrics(sc: Scenario, run_dir: Path, ended: str = "completed") -> dict[s
     m["measured_delay_slave_to_master_ms"] = _delay(ms.get("measured_delay_slave_to_master_ms"))
     m["loop"] = {role: {k: s["loop"].get(k) for k in LOOP_KEYS} for role, s in (("master", ms), ("slave", ss))
                  if "loop" in s}  # fmt: skip
+    m["scheduling"] = {role: s["scheduling"] for role, s in (("master", ms), ("slave", ss)) if "scheduling" in s}
     link_s, link_m = ss.get("link", {}), ms.get("link", {})
     m["counters"] = {
         "slave_watchdog_events": ss.get("watchdog_events"),

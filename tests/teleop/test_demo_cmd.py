@@ -60,7 +60,7 @@ def test_demo_writes_a_complete_run_directory(tmp_path, monkeypatch):
         assert loop["cycles"] > deadlines / 2, (role, loop)
         scheduling = json.loads((out / f"{role}_summary.json").read_text())["scheduling"]
         expected = "SCHED_FIFO 50" if fifo_allowed() else "SCHED_OTHER (SCHED_FIFO refused"
-        assert scheduling.startswith(expected), (role, scheduling)
+        assert scheduling.startswith(expected) and m["scheduling"][role] == scheduling, (role, scheduling)
     # the master runs the 6 s: 6000 deadlines, its last row no further from the end than its skipped deadlines
     master_loop = json.loads((out / "master_summary.json").read_text())["loop"]
     assert master_loop["cycles"] + master_loop["skipped_deadlines"] == 6000
