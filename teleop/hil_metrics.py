@@ -1,7 +1,10 @@
 """metrics.json and figures of a real-time run, from the stations' traces and summaries.
 
-Tracking and transparency come from the slave's trace: e_p = x_m(t - T_actual) - x_s and
-e_f = f_h(t - T_actual) - f_e, with the master state the slave actually used, measured from the
+Tracking and transparency are those of the paper (eqs. 39, 40): e_p = x_m(t - T) - x_s and e_f = f_h(t - T) - f_e
+on the slave's cycles, with x_m and f_h from the master's own trace at master time t - T, T the slave's usual lag
+behind the master (`nominal_errors`). A cycle that read an older master state (one that came late, or that the
+master never sent) is measured against where the master was, not against that state; the errors against the
+states the slave read are kept too (`received_state_errors`: the trace's own e_p and e_f). Both are measured from the
 slave's first fresh master data of the operator's motion + warmup until the end of the master's data. (A
 master station's emulated operator starts with its first fresh slave data, at `operator_start_s` of its
 summary, master time: both sides at rest and the link up, as in the offline engine, whose window starts at
@@ -91,6 +94,28 @@ def _tracking_window(
     return float(first + warmup_s), float(t[fresh][-1])
 
 
+def nominal_errors(
+    master: dict[str, np.ndarray], slave: dict[str, np.ndarray], rate_hz: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """e_p (m) and e_f (N) on the slave's cycles against the master's trace at master time t - T, T the median of the
+    slave's t - t_m_rx (its lag behind the master's time, in whole periods; the two stations' times, which need no
+    common clock). Where the master's trace does not reach, the slave's own e_p and e_f (against the state read)."""
+    if "t_m_rx" not in slave or not {"x_m", "f_h"} <= master.keys() or master["t"].size < 2:
+        return slave["e_p"], slave["e_f"]
+    t, tm = slave["t"], slave["t_m_rx"]
+    read = np.isfinite(tm)
+    if not read.any():
+        return slave["e_p"], slave["e_f"]
+    lag = np.round(np.median(t[read] - tm[read]) * rate_hz) / rate_hz
+    at = t - lag
+    x_m = np.interp(at, master["t"], master["x_m"], left=np.nan, right=np.nan)
+    f_h = np.interp(at, master["t"], master["f_h"], left=np.nan, right=np.nan)
+    e_p, e_f = x_m - slave["x_s"], f_h - slave["f_e"]
+    outside = ~(read & np.isfinite(x_m))
+    e_p[outside], e_f[outside] = slave["e_p"][outside], slave["e_f"][outside]
+    return e_p, e_f
+
+
 def hil_metrics(sc: Scenario, run_dir: Path, ended: str = "completed") -> dict[str, Any]:
     """The run's metrics (the offline engine's keys plus delays, loop figures and counters). ended: how
     the launcher saw the run end ("completed", "interrupted", "failed: ...", or why it is not known)."""
@@ -118,7 +143,10 @@ def hil_metrics(sc: Scenario, run_dir: Path, ended: str = "completed") -> dict[s
     else:
         start, end = _tracking_window(slave, sc.warmup_s, ms.get("operator_start_s"))
         window = (slave["t"] >= start) & (slave["t"] <= end)
-        m.update(tracking_metrics(slave["t"][window], slave["e_p"][window], slave["e_f"][window], start))
+        e_p, e_f = nominal_errors(master, slave, sc.rate_hz)
+        m.update(tracking_metrics(slave["t"][window], e_p[window], e_f[window], start))
+        m["received_state_errors"] = tracking_metrics(slave["t"][window], slave["e_p"][window], slave["e_f"][window],
+                                                      start)  # fmt: skip
         m["tracking_window_s"] = [start, end]
         m["operator_start_s"] = ms.get("operator_start_s")
         m.update(effort_metrics("master", master["u_m"], sc.rate_hz))
@@ -211,7 +239,8 @@ def hil_figures(run_dir: Path, sc: Scenario, plots: bool = True) -> None:
     tm = master["t"] + offset
     series = {f"/master/{k}": (tm, master[k]) for k in ("x_m", "f_h", "u_m", "rx_delay_ms", "period_error_us")}
     series.update({f"/slave/{k}": (t, slave[k]) for k in ("x_s", "f_e", "u_s", "rx_delay_ms", "period_error_us")})
-    series.update({f"/errors/{k}": (t, slave[k]) for k in ("e_p", "e_f")})
+    e_p, e_f = nominal_errors(master, slave, sc.rate_hz)
+    series.update({"/errors/e_p": (t, e_p), "/errors/e_f": (t, e_f)})
     series.update({f"/master/{k}": (tm, master[k]) for k in ("target_k", "target_b", "target_f0") if k in master})
     series.update({f"/slave/{k}": (t, slave[k]) for k in ("est_k", "est_b", "est_f0") if k in slave})
     ports = _ports(master, slave)
@@ -228,7 +257,7 @@ def hil_figures(run_dir: Path, sc: Scenario, plots: bool = True) -> None:
         "x_s": slave["x_s"],
         "f_e": slave["f_e"],
         "u_s": slave["u_s"],
-        "e_p": slave["e_p"],
-        "e_f": slave["e_f"],
+        "e_p": e_p,
+        "e_f": e_f,
     }
     run_figures(combined, run_dir, f"real time, T = {sc.delay_ms:g} ms, {sc.rate_hz:g} Hz")

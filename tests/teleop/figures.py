@@ -99,13 +99,20 @@ def station_run_plotted(run_dir: Path) -> dict[str, np.ndarray]:
     on its time axis, the master's interpolated there (its loop started `offset` s after the slave's)."""
     import json
 
+    from hil.config import load_toml
     from hil.record.trace import read_trace
+    from teleop.hil_metrics import nominal_errors
+    from teleop.scenario import Scenario
 
     master, slave = read_trace(run_dir / "master_trace.arrows"), read_trace(run_dir / "slave_trace.arrows")
     summary = {r: json.loads((run_dir / f"{r}_summary.json").read_text()) for r in ("master", "slave")}
     offset = summary["master"]["loop_start_unix_s"] - summary["slave"]["loop_start_unix_s"]
-    plotted = {k: slave[k] for k in ("t", "x_s", "f_e", "u_s", "e_p", "e_f")}
+    plotted = {k: slave[k] for k in ("t", "x_s", "f_e", "u_s")}
     for k in ("x_m", "f_h", "u_m"):
         plotted[k] = np.interp(slave["t"], master["t"] + offset, master[k], left=np.nan, right=np.nan)
     assert np.isfinite(plotted["x_m"]).sum() > 0.5 * master["t"].size  # the two axes overlap: a real check
+    # the errors (eqs. 39, 40) against the master's trace at t - T (`nominal_errors`, tested on a closed form in
+    # tests/teleop/test_hil_metrics.py)
+    rate_hz = load_toml(Scenario, run_dir / "scenario.toml").rate_hz
+    plotted["e_p"], plotted["e_f"] = nominal_errors(master, slave, rate_hz)
     return plotted

@@ -8,7 +8,6 @@ import signal
 import subprocess
 import sys
 
-import numpy as np
 import psutil
 import pytest
 import rerun.chunk as rrc
@@ -19,7 +18,7 @@ from teleop.hil_metrics import hil_figures
 from teleop.overruns import Overruns
 from teleop.scenario import Scenario
 from tests.scheduling import fifo_allowed
-from tests.teleop.figures import assert_png_of_a_run_figure, assert_run_figures, capture
+from tests.teleop.figures import assert_png_of_a_run_figure, assert_run_figures, capture, station_run_plotted
 from tests.waiting import wait_for
 
 LOOP_KEYS = {"rate_hz", "period_error_p50_us", "period_error_p99_us", "overruns", "cpu_percent"}
@@ -75,19 +74,12 @@ def test_demo_writes_a_complete_run_directory(tmp_path, monkeypatch):
     assert {"/master/x_m", "/slave/x_s", "/errors/e_p", "/errors/e_f", "/master/u_m", "/slave/u_s"} <= entities
     for png in ("positions_forces.png", "errors.png", "control.png"):
         assert_png_of_a_run_figure(out / png)
-    # what the figures plot: the run's figures made again from its files, kept open. The slave's columns on
-    # its time axis, the master's interpolated there (its loop started `offset` s after the slave's)
+    # what the figures plot: the run's figures made again from its files, kept open
     again = tmp_path / "again"
     shutil.copytree(out, again)
     figures = capture(monkeypatch)
     hil_figures(again, Scenario(delay_ms=200.0, duration_s=6.0))
-    summary = {r: json.loads((out / f"{r}_summary.json").read_text()) for r in ("master", "slave")}
-    offset = summary["master"]["loop_start_unix_s"] - summary["slave"]["loop_start_unix_s"]
-    plotted = {k: slave[k] for k in ("t", "x_s", "f_e", "u_s", "e_p", "e_f")}
-    for k in ("x_m", "f_h", "u_m"):
-        plotted[k] = np.interp(slave["t"], master["t"] + offset, master[k], left=np.nan, right=np.nan)
-    assert_run_figures(figures, plotted)
-    assert np.isfinite(plotted["x_m"]).sum() > 0.5 * master["t"].size  # the two axes overlap: a real check
+    assert_run_figures(figures, station_run_plotted(again))
 
 
 def rows_on_disk(path) -> int:

@@ -8,7 +8,7 @@ import pytest
 
 from hil.config import with_overrides
 from hil.record.trace import TraceWriter
-from teleop.hil_metrics import hil_metrics
+from teleop.hil_metrics import hil_metrics, nominal_errors
 from teleop.scenario import Scenario
 
 
@@ -77,7 +77,7 @@ def test_the_window_starts_with_the_operators_motion(tmp_path):
     zeros = np.zeros(n)
     master = {"t": t, "x_m": zeros, "dx_m": zeros, "f_h": zeros, "u_m": zeros}
     e_p = np.where(t < 0.9, 0.01, 0.001)  # a start transient before the window
-    slave = {"t": t, "x_s": zeros, "dx_s": zeros, "f_e": zeros, "u_s": zeros, "e_p": e_p, "e_f": zeros,
+    slave = {"t": t, "x_s": -e_p, "dx_s": zeros, "f_e": zeros, "u_s": zeros, "e_p": e_p, "e_f": zeros,
              "rx_age_ms": np.ones(n), "t_m_rx": t - 0.0195}  # fmt: skip
     _write(tmp_path / "master_trace.arrows", master)
     _write(tmp_path / "slave_trace.arrows", slave)
@@ -90,3 +90,27 @@ def test_the_window_starts_with_the_operators_motion(tmp_path):
     (tmp_path / "master_summary.json").write_text(json.dumps({"exit_code": 0}))  # no emulated operator
     m = hil_metrics(sc, tmp_path)
     assert m["tracking_window_s"][0] == pytest.approx(0.5) and m["operator_start_s"] is None
+
+
+def test_a_cycle_that_read_an_older_state_is_measured_against_where_the_master_was(tmp_path):
+    """The slave tracks x_m(t - T) exactly, T = 20 ms, but 5 % of its cycles read the state of the period before
+    (a late state): against that state they show v dt = 0.1 mm of error, against the master's trace at t - T none."""
+    n, v = 3000, 0.1  # m/s
+    t = np.arange(n) * 1e-3
+    master = {"t": t, "x_m": v * t, "dx_m": np.full(n, v), "f_h": 2.0 * t, "u_m": np.zeros(n)}
+    older = (np.arange(n) % 20) == 7
+    t_m = t - 0.020 - np.where(older, 1e-3, 0.0)
+    x_s = v * (t - 0.020)
+    slave = {"t": t, "x_s": x_s, "dx_s": np.full(n, v), "f_e": 2.0 * (t - 0.020), "u_s": np.zeros(n),
+             "e_p": v * t_m - x_s, "e_f": 2.0 * t_m - 2.0 * (t - 0.020), "rx_age_ms": np.where(older, 1.5, 0.5),
+             "t_m_rx": t_m}  # fmt: skip
+    e_p, e_f = nominal_errors(master, slave, 1000.0)
+    inside = t >= 0.020
+    assert np.abs(e_p[inside]).max() < 1e-12 and np.abs(e_f[inside]).max() < 1e-12
+    _write(tmp_path / "master_trace.arrows", master)
+    _write(tmp_path / "slave_trace.arrows", slave)
+    for role in ("master", "slave"):
+        (tmp_path / f"{role}_summary.json").write_text(json.dumps({"exit_code": 0}))
+    m = hil_metrics(with_overrides(Scenario(), {"duration_s": 3.0, "warmup_s": 0.5, "delay_ms": 20.0}), tmp_path)
+    assert m["position_error_rms_m"] < 1e-12
+    assert m["received_state_errors"]["position_error_rms_m"] == pytest.approx(v * 1e-3 * np.sqrt(0.05), rel=0.02)
