@@ -65,7 +65,7 @@ class CycleLoop:
     handler or another thread. `switch_interval_s` lowers the interpreter's GIL switch interval
     while running (process-wide; restored after), so other Python threads cannot hold the GIL for
     the default 5 ms when the control thread wakes; None leaves it alone. `fifo_priority` asks for
-    SCHED_FIFO for the calling thread while it runs (falls back silently; see `sched`; the thread's
+    SCHED_FIFO for the calling thread while it runs (falls back silently; see `realtime` and `sched`; the thread's
     scheduling is restored after): the processes sharing the cores then no longer preempt the cycle.
     """
 
@@ -91,6 +91,7 @@ class CycleLoop:
         self.fifo_priority = fifo_priority
         self.switch_interval_s = switch_interval_s
         self.sched = "not started"
+        self.realtime = False  # whether run() got SCHED_FIFO
         self.late_ns = 0
         self._stop = False
         self._reset_stats()
@@ -116,7 +117,9 @@ class CycleLoop:
         self._reset_stats()
         set_timer_slack_ns(1)
         old_sched = os.sched_getscheduler(0), os.sched_getparam(0)
-        self.sched = "SCHED_OTHER" if self.fifo_priority is None else try_sched_fifo(self.fifo_priority)
+        self.realtime, self.sched = (
+            (False, "SCHED_OTHER") if self.fifo_priority is None else try_sched_fifo(self.fifo_priority)
+        )
         old_switch = sys.getswitchinterval()
         if self.switch_interval_s is not None:
             sys.setswitchinterval(self.switch_interval_s)
@@ -157,7 +160,7 @@ class CycleLoop:
             self._thread_cpu_s = time.thread_time() - thread_cpu0
             self._process_cpu_s = time.process_time() - process_cpu0
             sys.setswitchinterval(old_switch)
-            if self.sched.startswith("SCHED_FIFO"):
+            if self.realtime:
                 os.sched_setscheduler(0, *old_sched)
         return self.stats()
 

@@ -7,10 +7,11 @@ import os
 RT_PRIORITY = 50  # the stations' SCHED_FIFO priority for their control threads, as ros2_control's controller manager
 
 
-def try_sched_fifo(priority: int) -> str:
-    """Try SCHED_FIFO at `priority` for the calling thread; return a note of what was obtained."""
+def try_sched_fifo(priority: int) -> tuple[bool, str]:
+    """Try SCHED_FIFO at `priority` for the calling thread; return whether it was obtained and a note of what
+    the thread runs with."""
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except (OSError, AttributeError) as exc:
-        return f"SCHED_OTHER (SCHED_FIFO refused: {exc})"
-    return f"SCHED_FIFO {priority}"
+        return False, f"SCHED_OTHER (SCHED_FIFO refused: {exc})"
+    return True, f"SCHED_FIFO {priority}"

@@ -555,7 +555,7 @@ def _run_loop(
         stats = loop.run()
     finally:
         trace.close()
-    if opts.rt_priority and not loop.sched.startswith("SCHED_FIFO"):
+    if opts.rt_priority and not loop.realtime:
         _log(role.role, f"note: the control thread ran with {loop.sched}")
     return {
         **({"peer_mismatch": mismatch[0]} if mismatch else {}),
