@@ -14,10 +14,14 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+
+if TYPE_CHECKING:
+    from hil.record.trace import TraceWriter
 
 APPLICATION_ID = "teleop-hil"
 TIMELINE = "wall_time"
@@ -52,7 +56,7 @@ def entity_path(role: str, column: str) -> str:
 
 
 class RerunSink:
-    """A trace sink (append / flush / close, like `hil.record.trace.TraceWriter`) that logs to Rerun.
+    """A trace sink (append_rows / flush / close, like `hil.record.trace.TraceWriter`) that logs to Rerun.
 
     columns: the trace's column names; `wall_time_s` (s since the epoch) must be one of them.
     logged: the columns to send (default: those of the blueprint's panels that are in the trace, plus
@@ -77,7 +81,7 @@ class RerunSink:
         shown = {path for _, paths in (*PANELS, *ENVIRONMENT_PANELS) for path in paths} | {f"/{role}/hold_weight"}
         names = logged if logged is not None else [c for c in self.columns if entity_path(role, c) in shown]
         self._logged = [(self.columns.index(c), entity_path(role, c)) for c in names]
-        self._rows: list[Sequence[float]] = []
+        self._blocks: list[np.ndarray] = []
         self._batch_s = batch_s
         self._last_send = time.monotonic()
         self._decimate = max(1, round(rate_hz / live_hz))
@@ -92,17 +96,18 @@ class RerunSink:
             self._live.connect_grpc(connect_url, default_blueprint=blueprint((*PANELS, *ENVIRONMENT_PANELS)))
         self.rows_sent = 0
 
-    def append(self, row: Sequence[float]) -> None:
-        self._rows.append(row)
+    def append_rows(self, rows: np.ndarray) -> None:
+        """Buffer a block of rows (n x columns, float64), sent at the next flush (every `batch_s`)."""
+        self._blocks.append(rows)
         if time.monotonic() - self._last_send >= self._batch_s:
             self.flush()
 
     def flush(self) -> None:
         self._last_send = time.monotonic()
-        if not self._rows:
+        if not self._blocks:
             return
-        data = np.asarray(self._rows, dtype=np.float64)
-        self._rows = []
+        data = np.concatenate(self._blocks)
+        self._blocks = []
         if self._file is not None:
             self._send(self._file, data)
         if self._live is not None:
@@ -134,19 +139,20 @@ class RerunSink:
 
 
 class TeeSink:
-    """Feeds every row to several sinks (the trace file and a RerunSink)."""
+    """Feeds every block of rows to several sinks of the same columns (the trace file and a RerunSink)."""
 
-    def __init__(self, *sinks: object) -> None:
+    def __init__(self, *sinks: TraceWriter | RerunSink) -> None:
         self.sinks = sinks
+        self.columns = sinks[0].columns
 
-    def append(self, row: Sequence[float]) -> None:
+    def append_rows(self, rows: np.ndarray) -> None:
         for s in self.sinks:
-            s.append(row)  # type: ignore[attr-defined]
+            s.append_rows(rows)
 
     def flush(self) -> None:
         for s in self.sinks:
-            s.flush()  # type: ignore[attr-defined]
+            s.flush()
 
     def close(self) -> None:
         for s in self.sinks:
-            s.close()  # type: ignore[attr-defined]
+            s.close()

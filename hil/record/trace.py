@@ -1,7 +1,9 @@
 """Traces: columnar, written incrementally so that a killed process loses at most one batch.
 
-A trace is an Apache Arrow IPC stream (`.arrows`) of float64 columns. Rows are buffered and written
-as one record batch every `flush_every_s` seconds of wall time (or `batch_rows` rows); a stream cut
+A trace is an Apache Arrow IPC stream (`.arrows`) of float64 columns. Rows come one by one or as blocks
+(arrays of rows); they are buffered and written as one record batch every `flush_every_s` seconds of wall
+time (or `batch_rows` rows). A flush is a few short C calls (a copy, one Arrow array per column), so a
+writer thread does not hold the GIL for long at a time; a stream cut
 short by a kill, between batches or in the middle of one, is still readable up to its last complete
 batch (`read_trace` does that; `read_trace_closed` also tells whether the writer closed the stream).
 The writer makes one empty batch when it opens: Arrow's first conversion in a process takes about 20 ms
@@ -34,17 +36,25 @@ class TraceWriter:
         self._schema = pa.schema([(c, pa.float64()) for c in self.columns])
         self._sink = pa.OSFile(str(self.path), "wb")
         self._writer = pa.ipc.new_stream(self._sink, self._schema)
-        self._rows: list[Sequence[float]] = []
+        self._blocks: list[np.ndarray] = []
+        self._pending = 0
         self._flush_every_s = flush_every_s
         self._batch_rows = batch_rows
         self._last_flush = time.monotonic()
         self.rows_written = 0
-        self._batch(np.empty((0, len(self.columns))))  # the slow first conversion, before the first row
+        self._batch(np.empty((len(self.columns), 0)))  # the slow first conversion, before the first row
 
     def append(self, row: Sequence[float]) -> None:
         """Buffer one row (one value per column, in column order)."""
-        self._rows.append(row)
-        if len(self._rows) >= self._batch_rows or time.monotonic() - self._last_flush >= self._flush_every_s:
+        self.append_rows(np.asarray(row, dtype=np.float64).reshape(1, -1))
+
+    def append_rows(self, rows: np.ndarray) -> None:
+        """Buffer a block of rows (n x columns, float64; kept, not copied: the caller hands it over)."""
+        if rows.ndim != 2 or rows.shape[1] != len(self.columns):
+            raise ValueError(f"rows of {rows.shape[-1]} values for a trace of {len(self.columns)} columns")
+        self._blocks.append(rows)
+        self._pending += rows.shape[0]
+        if self._pending >= self._batch_rows or time.monotonic() - self._last_flush >= self._flush_every_s:
             self.flush()
 
     def write_columns(self, data: dict[str, np.ndarray]) -> None:
@@ -58,17 +68,17 @@ class TraceWriter:
     def flush(self) -> None:
         """Write the buffered rows as one record batch and push it to the OS."""
         self._last_flush = time.monotonic()
-        if not self._rows:
+        if not self._blocks:
             return
-        matrix = np.asarray(self._rows, dtype=np.float64)
-        self._rows = []
-        self._writer.write_batch(self._batch(matrix))
+        by_column = np.concatenate(self._blocks).T.copy()  # each column contiguous: Arrow takes it as is
+        self._blocks, self._pending = [], 0
+        self._writer.write_batch(self._batch(by_column))
         self._sink.flush()
-        self.rows_written += matrix.shape[0]
+        self.rows_written += by_column.shape[1]
 
-    def _batch(self, matrix: np.ndarray) -> pa.RecordBatch:
-        """The rows of matrix (n x columns) as a record batch."""
-        return pa.record_batch([pa.array(matrix[:, i]) for i in range(len(self.columns))], schema=self._schema)
+    def _batch(self, by_column: np.ndarray) -> pa.RecordBatch:
+        """The columns x n array by_column as a record batch."""
+        return pa.record_batch([pa.array(column) for column in by_column], schema=self._schema)
 
     def close(self) -> None:
         self.flush()

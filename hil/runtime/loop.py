@@ -19,10 +19,11 @@ import os
 import sys
 import threading
 import time
-from collections import deque
 from collections.abc import Callable, Sequence
+from typing import Protocol
 
-from hil.record.trace import TraceWriter
+import numpy as np
+
 from hil.runtime.scheduling import try_sched_fifo
 
 PR_SET_TIMERSLACK = 29
@@ -31,6 +32,16 @@ _HIST_BINS = 100_001  # period-error histogram: 1 us bins up to 100 ms, last bin
 _MAX_SLEEP_S = 0.02  # sleep in chunks at most this long, so stop() is seen quickly
 
 CycleFn = Callable[[int, int], object]
+
+
+class TraceSink(Protocol):
+    """Where a TraceQueue writes: `hil.record.trace.TraceWriter`, or a TeeSink of one and a RerunSink."""
+
+    columns: list[str]
+
+    def append_rows(self, rows: np.ndarray) -> None: ...
+    def flush(self) -> None: ...
+    def close(self) -> None: ...
 
 
 def set_timer_slack_ns(slack_ns: int = 1) -> bool:
@@ -213,42 +224,56 @@ class CycleLoop:
 
 
 class TraceQueue:
-    """Rows from the control thread to a TraceWriter on a writer thread.
+    """Rows from the control thread to a trace sink (a TraceWriter, or a TeeSink of one) on a writer thread.
 
-    put() never blocks: it appends to a bounded deque (counted in `dropped` when full). The writer
-    thread wakes every `poll_s`, appends what is queued, and flushes the writer when idle, so the
-    rows on disk lag by at most about the writer's flush interval plus `poll_s`. close() drains,
-    flushes and closes the writer.
+    The rows go into a ring of `maxlen` rows of float64 that put() fills in place: put() never blocks
+    and costs the control thread one conversion of its row (a few us); a row that finds the ring full
+    is counted in `dropped`. The writer thread wakes every `poll_s`, copies what is queued out of the
+    ring in at most two blocks (short C calls, so it never holds the GIL for long) and hands them to
+    the sink, and flushes the sink when idle: the rows on disk lag by at most about the sink's flush
+    interval plus `poll_s`. close() drains, flushes and closes the sink.
     """
 
-    def __init__(self, writer: TraceWriter, maxlen: int = 2000, poll_s: float = 0.02) -> None:
+    def __init__(self, writer: TraceSink, maxlen: int = 2000, poll_s: float = 0.02) -> None:
         self.writer = writer
         self.maxlen = maxlen
         self.poll_s = poll_s
         self.dropped = 0
         self.error: BaseException | None = None
-        self._rows: deque[Sequence[float]] = deque()
+        self._ring = np.zeros((maxlen, len(writer.columns)))
+        self._put = 0  # rows put so far (the control thread alone writes it)
+        self._taken = 0  # rows the writer thread has copied out (it alone writes it)
         self._closing = threading.Event()
         self._thread = threading.Thread(target=self._drain_loop, name="trace-writer", daemon=True)
         self._thread.start()
 
     def put(self, row: Sequence[float]) -> bool:
         """Queue one row (column order of the writer); False (and counted) if the queue is full."""
-        if len(self._rows) >= self.maxlen or self.error is not None:
+        if self._put - self._taken >= self.maxlen or self.error is not None:
             self.dropped += 1
             return False
-        self._rows.append(row)
+        self._ring[self._put % self.maxlen] = row
+        self._put += 1
         return True
 
+    @property
+    def queued(self) -> int:
+        """Rows put and not yet handed to the sink."""
+        return self._put - self._taken
+
     def _drain(self) -> None:
-        rows, append = self._rows, self.writer.append
-        while rows:
-            append(rows.popleft())
+        end, taken = self._put, self._taken
+        while taken < end:
+            start = taken % self.maxlen
+            stop = min(start + end - taken, self.maxlen)
+            self.writer.append_rows(self._ring[start:stop].copy())
+            taken += stop - start
+            self._taken = taken
 
     def _drain_loop(self) -> None:
         try:
             while not self._closing.wait(self.poll_s):
-                if self._rows:
+                if self._put != self._taken:
                     self._drain()
                 else:
                     self.writer.flush()

@@ -15,6 +15,19 @@ def test_rows_and_columns_round_trip(tmp_path):
     assert w.rows_written == 13
 
 
+def test_blocks_of_rows_round_trip_and_a_wrong_width_is_refused(tmp_path):
+    p = tmp_path / "t.arrows"
+    with TraceWriter(p, ["a", "b"]) as w:
+        w.append_rows(np.arange(6.0).reshape(3, 2))
+        w.append((6.0, 7.0))
+        w.append_rows(np.arange(8.0, 12.0).reshape(2, 2))
+        with pytest.raises(ValueError, match="rows of 3 values for a trace of 2 columns"):
+            w.append_rows(np.zeros((4, 3)))
+    d = read_trace(p)
+    assert d["a"].tolist() == [0, 2, 4, 6, 8, 10]
+    assert d["b"].tolist() == [1, 3, 5, 7, 9, 11]
+
+
 def test_a_truncated_stream_keeps_its_complete_batches(tmp_path):
     p = tmp_path / "t.arrows"
     w = TraceWriter(p, ["a"])

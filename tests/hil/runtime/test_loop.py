@@ -8,6 +8,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from hil.record.trace import TraceWriter, read_trace
@@ -183,16 +184,31 @@ def test_trace_queue_drains_and_close_flushes(tmp_path: Path) -> None:
     assert q.dropped == 0
 
 
+def test_trace_queue_wraps_its_ring_in_order(tmp_path: Path) -> None:
+    path = tmp_path / "t.arrows"
+    q = TraceQueue(TraceWriter(path, ["k", "x"], flush_every_s=0.05), maxlen=64, poll_s=0.002)
+    for k in range(1000):  # 15 times round the ring, rows taken out in one block or two
+        deadline = time.monotonic() + 5.0
+        while q.queued >= q.maxlen and time.monotonic() < deadline:
+            time.sleep(0.001)  # room comes when the writer thread takes rows out
+        assert q.put((float(k), -0.5 * k))
+    q.close()
+    data = read_trace(path)
+    assert data["k"].tolist() == [float(k) for k in range(1000)]
+    assert data["x"].tolist() == [-0.5 * k for k in range(1000)]
+    assert q.dropped == 0
+
+
 def test_trace_queue_counts_drops_when_full(tmp_path: Path) -> None:
     writer = TraceWriter(tmp_path / "t.arrows", ["k"])
     gate = threading.Event()
-    original = writer.append
+    original = writer.append_rows
 
-    def stalled_append(row: tuple[float, ...]) -> None:
+    def stalled_append(rows: np.ndarray) -> None:
         gate.wait(5.0)  # a stalled disk
-        original(row)
+        original(rows)
 
-    writer.append = stalled_append  # type: ignore[method-assign]
+    writer.append_rows = stalled_append  # type: ignore[method-assign]
     q = TraceQueue(writer, maxlen=5, poll_s=0.005)
     results = [q.put((float(k),)) for k in range(50)]
     assert q.dropped == results.count(False) >= 40
