@@ -228,10 +228,11 @@ class TraceQueue:
 
     The rows go into a ring of `maxlen` rows of float64 that put() fills in place: put() never blocks
     and costs the control thread one conversion of its row (a few us); a row that finds the ring full
-    is counted in `dropped`. The writer thread wakes every `poll_s`, copies what is queued out of the
-    ring in at most two blocks (short C calls, so it never holds the GIL for long) and hands them to
-    the sink, and flushes the sink when idle: the rows on disk lag by at most about the sink's flush
-    interval plus `poll_s`. close() drains, flushes and closes the sink.
+    is counted in `dropped`, and so is every row after one that is not a row of numbers of the trace's
+    width (close() raises that error, as it does the writer's). The writer thread wakes every `poll_s`,
+    copies what is queued out of the ring in at most two blocks (short C calls, so it never holds the GIL
+    for long) and hands them to the sink, and flushes the sink when idle: the rows on disk lag by at most
+    about the sink's flush interval plus `poll_s`. close() drains, flushes and closes the sink.
     """
 
     def __init__(self, writer: TraceSink, maxlen: int = 2000, poll_s: float = 0.02) -> None:
@@ -252,7 +253,12 @@ class TraceQueue:
         if self._put - self._taken >= self.maxlen or self.error is not None:
             self.dropped += 1
             return False
-        self._ring[self._put % self.maxlen] = row
+        try:
+            self._ring[self._put % self.maxlen] = row
+        except (TypeError, ValueError) as exc:  # not a row of the trace's numbers: kept for close()
+            self.error = ValueError(f"trace row {self._put}: {exc}")
+            self.dropped += 1
+            return False
         self._put += 1
         return True
 
@@ -282,12 +288,16 @@ class TraceQueue:
             self.error = exc
 
     def close(self) -> None:
-        """Stop the writer thread, write every queued row and close the trace; re-raise a writer error."""
+        """Stop the writer thread, write every queued row and close the trace; then raise the error that
+        stopped the trace, if one did (a writer's, or a bad row's: the rows before it are kept)."""
         self._closing.set()
         self._thread.join()
-        if self.error is None:
+        try:
             self.writer.close()
-        else:
+        except Exception:
+            if self.error is None:
+                raise
+        if self.error is not None:
             raise self.error
 
     def __enter__(self) -> TraceQueue:

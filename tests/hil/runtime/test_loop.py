@@ -199,6 +199,17 @@ def test_trace_queue_wraps_its_ring_in_order(tmp_path: Path) -> None:
     assert q.dropped == 0
 
 
+def test_a_bad_row_stops_the_trace_not_the_control_thread(tmp_path: Path) -> None:
+    q = TraceQueue(TraceWriter(tmp_path / "t.arrows", ["k", "x"]), maxlen=16)
+    assert q.put((0.0, 1.0))
+    assert not q.put((1.0, 2.0, 3.0))  # three values for two columns
+    assert not q.put((2.0, 4.0))  # the trace stops at the bad row
+    assert q.dropped == 2
+    with pytest.raises(ValueError, match="trace row 1: .*"):
+        q.close()
+    assert read_trace(tmp_path / "t.arrows")["k"].tolist() == [0.0]
+
+
 def test_trace_queue_counts_drops_when_full(tmp_path: Path) -> None:
     writer = TraceWriter(tmp_path / "t.arrows", ["k"])
     gate = threading.Event()
