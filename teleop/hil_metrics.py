@@ -94,6 +94,28 @@ def _tracking_window(
     return float(first + warmup_s), float(t[fresh][-1])
 
 
+def usual_lag_s(slave: dict[str, np.ndarray], rate_hz: float) -> float | None:
+    """The slave's usual lag behind the master's time (s): the median of its t - t_m_rx over the cycles that
+    read a master state, in whole periods; None if no cycle read one (or the trace has no t_m_rx)."""
+    tm = slave.get("t_m_rx")
+    if tm is None or not np.isfinite(tm).any():
+        return None
+    read = np.isfinite(tm)
+    return float(np.round(np.median(slave["t"][read] - tm[read]) * rate_hz) / rate_hz)
+
+
+def late_master_reads(slave: dict[str, np.ndarray], rate_hz: float, window: np.ndarray) -> dict[str, Any] | None:
+    """How often the slave's cycles in `window` read a master state older than the usual lag (one that came
+    late, or that the master never sent): their fraction of the cycles that read one, and the most periods
+    by which a read was late. The offline engine's delay line has none. None without master states read."""
+    lag = usual_lag_s(slave, rate_hz)
+    read = window & np.isfinite(slave.get("t_m_rx", np.full(slave["t"].shape, np.nan)))
+    if lag is None or not read.any():
+        return None
+    late_periods = np.round((slave["t"][read] - slave["t_m_rx"][read] - lag) * rate_hz)
+    return {"fraction": float(np.mean(late_periods > 0)), "periods_max": int(max(0.0, late_periods.max()))}
+
+
 def nominal_errors(
     master: dict[str, np.ndarray], slave: dict[str, np.ndarray], rate_hz: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -102,11 +124,10 @@ def nominal_errors(
     common clock). Where the master's trace does not reach, the slave's own e_p and e_f (against the state read)."""
     if "t_m_rx" not in slave or not {"x_m", "f_h"} <= master.keys() or master["t"].size < 2:
         return slave["e_p"], slave["e_f"]
-    t, tm = slave["t"], slave["t_m_rx"]
-    read = np.isfinite(tm)
-    if not read.any():
+    lag = usual_lag_s(slave, rate_hz)
+    if lag is None:
         return slave["e_p"], slave["e_f"]
-    lag = np.round(np.median(t[read] - tm[read]) * rate_hz) / rate_hz
+    t, read = slave["t"], np.isfinite(slave["t_m_rx"])
     at = t - lag
     x_m = np.interp(at, master["t"], master["x_m"], left=np.nan, right=np.nan)
     f_h = np.interp(at, master["t"], master["f_h"], left=np.nan, right=np.nan)
@@ -147,6 +168,7 @@ def hil_metrics(sc: Scenario, run_dir: Path, ended: str = "completed") -> dict[s
         m.update(tracking_metrics(slave["t"][window], e_p[window], e_f[window], start))
         m["received_state_errors"] = tracking_metrics(slave["t"][window], slave["e_p"][window], slave["e_f"][window],
                                                       start)  # fmt: skip
+        m["late_master_reads"] = late_master_reads(slave, sc.rate_hz, window)
         m["tracking_window_s"] = [start, end]
         m["operator_start_s"] = ms.get("operator_start_s")
         m.update(effort_metrics("master", master["u_m"], sc.rate_hz))

@@ -8,7 +8,7 @@ import pytest
 
 from hil.config import with_overrides
 from hil.record.trace import TraceWriter
-from teleop.hil_metrics import hil_metrics, nominal_errors
+from teleop.hil_metrics import hil_metrics, late_master_reads, nominal_errors
 from teleop.scenario import Scenario
 
 
@@ -114,3 +114,16 @@ def test_a_cycle_that_read_an_older_state_is_measured_against_where_the_master_w
     m = hil_metrics(with_overrides(Scenario(), {"duration_s": 3.0, "warmup_s": 0.5, "delay_ms": 20.0}), tmp_path)
     assert m["position_error_rms_m"] < 1e-12
     assert m["received_state_errors"]["position_error_rms_m"] == pytest.approx(v * 1e-3 * np.sqrt(0.05), rel=0.02)
+    assert m["late_master_reads"]["fraction"] == pytest.approx(0.05, abs=0.002)  # 1 cycle of every 20
+    assert m["late_master_reads"]["periods_max"] == 1
+
+
+def test_late_master_reads_count_the_periods_a_read_was_behind_the_usual_lag():
+    t = np.arange(1000) * 1e-3
+    behind = np.zeros(1000)
+    behind[100:103] = [1e-3, 2e-3, 3e-3]  # three reads in a row of the same state: 1, 2, 3 periods late
+    slave = {"t": t, "t_m_rx": np.where(t < 0.010, np.nan, t - 0.200 - behind)}
+    late = late_master_reads(slave, 1000.0, np.ones(1000, dtype=bool))
+    assert late == {"fraction": pytest.approx(3 / 990), "periods_max": 3}
+    assert late_master_reads(slave, 1000.0, t < 0.010) is None  # no state read in that window
+    assert late_master_reads({"t": t}, 1000.0, np.ones(1000, dtype=bool)) is None
