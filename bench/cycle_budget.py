@@ -2,12 +2,14 @@
 
 For each rate, runs the real command and prints JSON per station: the control thread's work per cycle
 (p50, p99, max, us: wake-up to done, the wait excluded), the period error (p50, p99, max, us), overruns and
-skipped deadlines, with pass/fail against the targets:
+skipped deadlines, the stalls seen in its trace (gaps of more than 3 periods between rows, and the longest),
+with pass/fail against the targets:
   1 kHz: work p50 <= 30 us, work p99 <= 80 us, period error p99 <= 50 us, overruns <= 0.1 %
   2 kHz: period error p99 <= 100 us, overruns <= 0.5 %
 --baseline DIR runs the same cases with the project checked out in DIR (its own .venv) first, in the same
 run, so that a change is compared on the same machine under the same load; the load average and the CPU
-time the hypervisor took from this VM during each run (steal, /proc/stat) are recorded.
+time the hypervisor took from this VM during each run (steal, /proc/stat) are recorded, with the run's rms
+e_p and e_f and its late master reads (metrics.json).
 Run: .venv/bin/python bench/cycle_budget.py [--rates 1000,2000] [--duration 20] [--baseline /path/to/old/tree]
 """
 
@@ -20,6 +22,10 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+import numpy as np
+
+from hil.record.trace import read_trace
 
 REPO = Path(__file__).resolve().parents[1]
 TARGETS = {
@@ -61,8 +67,22 @@ def run_demo(tree: Path, rate: float, duration: float, delay_ms: float, out: Pat
         for key, limit in TARGETS.get(int(rate), {}).items():
             if key in stats:
                 checks[f"{key}<={limit:g}"] = stats[key] <= limit
-        result[role] = {**stats, "checks": checks}
+        result[role] = {**stats, **stalls(out / f"{role}_trace.arrows", rate), "checks": checks}
+    metrics_path = out / "metrics.json"
+    if metrics_path.exists():
+        metrics = json.loads(metrics_path.read_text())
+        result.update({k: metrics.get(k) for k in ("position_error_rms_m", "force_error_rms_n", "late_master_reads")})
     return result
+
+
+def stalls(trace_path: Path, rate: float) -> dict:
+    """Gaps between consecutive rows of a station's trace (its wall_time_s) longer than 3 periods: how many,
+    and the longest (ms)."""
+    if not trace_path.exists():
+        return {}
+    gaps = np.diff(read_trace(trace_path)["wall_time_s"])
+    return {"trace_gaps_over_3_periods": int(np.sum(gaps > 3.0 / rate)),
+            "trace_gap_max_ms": float(gaps.max() * 1e3) if gaps.size else 0.0}  # fmt: skip
 
 
 def main() -> None:
