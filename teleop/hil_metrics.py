@@ -104,13 +104,19 @@ def usual_lag_s(slave: dict[str, np.ndarray], rate_hz: float) -> float | None:
     return float(np.round(np.median(slave["t"][read] - tm[read]) * rate_hz) / rate_hz)
 
 
-def late_master_reads(slave: dict[str, np.ndarray], rate_hz: float, window: np.ndarray) -> dict[str, Any] | None:
+def late_master_reads(
+    slave: dict[str, np.ndarray], master_end_s: float, rate_hz: float, window: np.ndarray
+) -> dict[str, Any] | None:
     """How often the slave's cycles in `window` read a master state older than the usual lag (one that came
     late, or that the master never sent): their fraction of the cycles that read one, and the most periods
-    by which a read was late. The offline engine's delay line has none. None without master states read."""
+    by which a read was late. Cycles due a state from after the master's last one (master_end_s, its time)
+    do not count: the master had stopped. The offline engine's delay line has none. None without master
+    states read."""
     lag = usual_lag_s(slave, rate_hz)
-    read = window & np.isfinite(slave.get("t_m_rx", np.full(slave["t"].shape, np.nan)))
-    if lag is None or not read.any():
+    if lag is None:
+        return None
+    read = window & np.isfinite(slave["t_m_rx"]) & (slave["t"] - lag <= master_end_s + 0.5 / rate_hz)
+    if not read.any():
         return None
     late_periods = np.round((slave["t"][read] - slave["t_m_rx"][read] - lag) * rate_hz)
     return {"fraction": float(np.mean(late_periods > 0)), "periods_max": int(max(0.0, late_periods.max()))}
@@ -168,7 +174,7 @@ def hil_metrics(sc: Scenario, run_dir: Path, ended: str = "completed") -> dict[s
         m.update(tracking_metrics(slave["t"][window], e_p[window], e_f[window], start))
         m["received_state_errors"] = tracking_metrics(slave["t"][window], slave["e_p"][window], slave["e_f"][window],
                                                       start)  # fmt: skip
-        m["late_master_reads"] = late_master_reads(slave, sc.rate_hz, window)
+        m["late_master_reads"] = late_master_reads(slave, float(master["t"][-1]), sc.rate_hz, window)
         m["tracking_window_s"] = [start, end]
         m["operator_start_s"] = ms.get("operator_start_s")
         m.update(effort_metrics("master", master["u_m"], sc.rate_hz))

@@ -123,7 +123,15 @@ def test_late_master_reads_count_the_periods_a_read_was_behind_the_usual_lag():
     behind = np.zeros(1000)
     behind[100:103] = [1e-3, 2e-3, 3e-3]  # three reads in a row of the same state: 1, 2, 3 periods late
     slave = {"t": t, "t_m_rx": np.where(t < 0.010, np.nan, t - 0.200 - behind)}
-    late = late_master_reads(slave, 1000.0, np.ones(1000, dtype=bool))
+    everywhere = np.ones(1000, dtype=bool)
+    late = late_master_reads(slave, 10.0, 1000.0, everywhere)
     assert late == {"fraction": pytest.approx(3 / 990), "periods_max": 3}
-    assert late_master_reads(slave, 1000.0, t < 0.010) is None  # no state read in that window
-    assert late_master_reads({"t": t}, 1000.0, np.ones(1000, dtype=bool)) is None
+    assert late_master_reads(slave, 10.0, 1000.0, t < 0.010) is None  # no state read in that window
+    assert late_master_reads({"t": t}, 10.0, 1000.0, everywhere) is None
+
+
+def test_reads_after_the_master_stopped_are_not_late():
+    """The master's trace ends at master time 0.5 s; the slave (lag 0.2 s) goes on reading its last state."""
+    t = np.arange(1000) * 1e-3
+    slave = {"t": t, "t_m_rx": np.minimum(t - 0.200, 0.5)}
+    assert late_master_reads(slave, 0.5, 1000.0, t >= 0.2) == {"fraction": 0.0, "periods_max": 0}
