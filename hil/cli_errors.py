@@ -44,6 +44,14 @@ def non_negative_float(text: str) -> float:
     return value
 
 
+def quantile(text: str) -> float:
+    """argparse type: a float in [0, 1)."""
+    value = finite_float(text)
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {text}")
+    return value
+
+
 def finite_float(text: str) -> float:
     """argparse type: a finite float."""
     try:

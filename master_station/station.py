@@ -71,7 +71,8 @@ class MasterRole:
 
     def cycle(self, k: int, fb: Feedback, link: PeerLink, now_mono_ns: int) -> tuple[float, Sequence[float]]:
         t_s = k * self.runtime.period_s
-        rx = link.take()
+        taken = link.take_for(k)
+        rx, used = (None, None) if taken is None else taken
         if rx is not None and rx.msg.controller != self.scheme_id:
             # the slave learns of the mismatch from this state too; the law never sees the foreign data
             x, v, f = fb.position_m, fb.velocity_mps, fb.force_n
@@ -82,11 +83,11 @@ class MasterRole:
         fresh = False
         report = link.take_impedance()
         estimate = None if report is None else _model(report.msg)
-        if rx is not None:
-            msg = rx.msg
+        if rx is not None and used is not None:  # used: the state of the steady lag (the newest, rx, without one)
+            msg = used.msg
             slave = SlaveSample(msg.x_s, msg.dx_s, msg.f_e, msg.wave, estimate)
             x_s, f_e = msg.x_s, msg.f_e
-            delay_ms = (rx.recv_time_ns - msg.send_time_ns) * 1e-6
+            delay_ms = (used.recv_time_ns - msg.send_time_ns) * 1e-6
             fresh = now_mono_ns - rx.recv_mono_ns < self.slave_timeout_ns and link.peer_alive
             if fresh and self._world is not None and self.operator_start_s is None and self.slave_tracks(msg):
                 self._world.start_operator()  # the loop is closed: the emulated operator begins

@@ -65,7 +65,8 @@ class SlaveRole:
     def cycle(self, k: int, fb: Feedback, link: PeerLink, now_mono_ns: int) -> tuple[float, Sequence[float]]:
         t_s = k * self.runtime.period_s
         x_s, v_s, f_e = fb.position_m, fb.velocity_mps, fb.force_n
-        rx = link.take()
+        taken = link.take_for(k)
+        rx, used = (None, None) if taken is None else taken
         if rx is not None and rx.msg.controller != self.scheme_id:
             # the master learns of the mismatch from this state too; the law never sees the foreign data
             link.publish(wire.SlaveState(t_s, x_s, v_s, f_e, 0.0, 0.0, 0, 0, 0, 0.0, self.scheme_id))
@@ -76,15 +77,15 @@ class SlaveRole:
         echo = (0, 0, 0)
         report = link.take_impedance()
         target = None if report is None else _model(report.msg)  # the master's adapted target (eq. 22)
-        if rx is not None:
-            msg = rx.msg
+        if rx is not None and used is not None:  # used: the state of the steady lag (the newest, rx, without one)
+            msg = used.msg
             t_m = msg.t_s
             master = MasterSample(msg.x_m, msg.dx_m, msg.f_h, msg.wave, target)
             age_ns = now_mono_ns - rx.recv_mono_ns
             age_ms = age_ns * 1e-6
-            delay_ms = (rx.recv_time_ns - msg.send_time_ns) * 1e-6
+            delay_ms = (used.recv_time_ns - msg.send_time_ns) * 1e-6
             fresh = age_ns < self.watchdog_ns
-            echo = (msg.seq, msg.send_time_ns, rx.recv_time_ns)
+            echo = (msg.seq, msg.send_time_ns, used.recv_time_ns)
             if fresh and self.first_data_t_s is None:
                 self.first_data_t_s = t_s
         elif target is not None:

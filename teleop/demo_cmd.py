@@ -25,8 +25,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hil.cli_errors import UsageError, int_in, positive_float, rerun_url
+from hil.cli_errors import UsageError, int_in, positive_float, quantile, rerun_url
 from hil.config import to_toml
+from hil.net.steady_lag import STEADY_LAG_QUANTILE
 from hil.runtime.scheduling import RT_PRIORITY
 from teleop.child import popen_options
 from teleop.rundir import InUse, new_run_dir, summary_table, write_json, writing
@@ -63,6 +64,9 @@ def register(sub: Any) -> None:
     p.add_argument("--rt-priority", type=int_in(0, 99), default=RT_PRIORITY, metavar="N",
                    help=f"SCHED_FIFO priority of the stations' control threads ({RT_PRIORITY}; 0: normal scheduling; "
                    "needs CAP_SYS_NICE, else normal scheduling and a note in their logs)")  # fmt: skip
+    p.add_argument("--steady-lag-quantile", type=quantile, default=STEADY_LAG_QUANTILE, metavar="Q",
+                   help=f"the stations read the peer's state of a steady lag, the Q quantile of the lags its newest "
+                   f"state came at ({STEADY_LAG_QUANTILE:g}; 0: the newest, as it comes)")  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(run=run)
 
@@ -205,7 +209,7 @@ def run(args: argparse.Namespace) -> int:
             (run_dir / "scenario.toml").write_text(to_toml(sc))
             status = run_processes(
                 sc, run_dir, start_timeout, local_topology(), args.mechanism, args.rerun_connect, tls_dir,
-                args.netem_rt_priority, args.rt_priority,
+                args.netem_rt_priority, args.rt_priority, args.steady_lag_quantile,
             )  # fmt: skip
             metrics = hil_metrics(sc, run_dir, status)
             write_json(run_dir / "metrics.json", metrics)
@@ -238,12 +242,14 @@ def run_processes(
     tls_dir: Path | None = None,
     netem_rt_priority: int = 0,
     rt_priority: int = RT_PRIORITY,
+    steady_lag_quantile: float = STEADY_LAG_QUANTILE,
 ) -> str:
     """Run netem (proxy mechanism), slave and master; return "completed", "interrupted" or "failed: <reason>".
 
     With tls_dir the stations use mutual TLS and access control (`secured_station_args`) on the tcp/
     addresses of the topology; the proxy forwards the TLS bytes unchanged. netem_rt_priority: the proxy's
-    `--rt-priority` (0: off); rt_priority: the stations' (0: off)."""
+    `--rt-priority` (0: off); rt_priority: the stations' (0: off); steady_lag_quantile: the stations'
+    `--steady-lag-quantile` (0: they read the newest state)."""
     procs = Processes(run_dir)
     wrap = topo.wrappers
     prefix = f"teleop/{run_dir.name}".replace(" ", "_")
@@ -252,7 +258,7 @@ def run_processes(
     common = [
         "--config", str(run_dir / "scenario.toml"), "--out", str(run_dir), "--prefix", prefix,
         "--expected-delay-ms", f"{sc.delay_ms}", "--peer-timeout", f"{start_timeout_s}",
-        "--rt-priority", str(rt_priority),
+        "--rt-priority", str(rt_priority), "--steady-lag-quantile", f"{steady_lag_quantile:g}",
     ]  # fmt: skip
     if mechanism == "playout":
         common += ["--playout-delay-ms", f"{sc.delay_ms}"]

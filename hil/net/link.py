@@ -10,7 +10,9 @@ Every received payload goes through `Inbox.deliver`: strict wire decoding, then 
 rule per sender incarnation (boot_id): within one boot_id, seq must increase (else `old_seq` /
 `repeated_seq`); a new boot_id is a restarted sender and is accepted, the previous one retired;
 payloads from a retired boot_id are `stale_boot`. Accepted messages replace the inbox's `newest`
-(a single reference assignment: the control thread reads it without a lock and never blocks).
+(a single reference assignment: the control thread reads it without a lock and never blocks) and join
+its `recent` ones (the last RECENT), from which a `hil.net.steady_lag.SteadyLag` reader picks the state
+of a steady lag (`PeerLink.take_for`).
 
 Two rules keep one stray or corrupted payload from silencing the real sender (bench/fuzz.py found
 both): a link accepts a new boot_id only while the peer's liveliness token for it is present (else
@@ -41,6 +43,8 @@ from hil.net.sender import Sender
 if TYPE_CHECKING:
     import zenoh
 
+    from hil.net.steady_lag import SteadyLag
+
 DeliverFn = Callable[[bytes], None]
 PushFn = Callable[[bytes, int], None]
 Intercept = Callable[[DeliverFn], PushFn]
@@ -48,6 +52,7 @@ Intercept = Callable[[DeliverFn], PushFn]
 LINK_REASONS = ("old_seq", "repeated_seq", "stale_boot", "unknown_boot")
 DROP_REASONS: tuple[str, ...] = tuple(r.value for r in wire.Reason) + LINK_REASONS
 _RETIRED_BOOTS = 8
+RECENT = 16  # accepted states an inbox keeps for a steady-lag reader
 RESYNC_AFTER = 50  # consecutive old_seq payloads of the current incarnation before the sequence re-syncs
 
 
@@ -127,6 +132,7 @@ class Inbox:
         self.expected_type = expected_type
         self._boot_known = boot_known
         self.newest: Received | None = None
+        self.recent: deque[Received] = deque(maxlen=RECENT)  # oldest first
         self.accepted = 0
         self.peer_restarts = 0  # new boot_id seen after a first one
         self.seq_resyncs = 0  # sequence reference reset after RESYNC_AFTER old_seq in a row
@@ -158,6 +164,7 @@ class Inbox:
             self.accepted += 1
             received = Received(msg, time.time_ns(), time.monotonic_ns())
             self.delays.add((received.recv_time_ns - msg.send_time_ns) * 1e-9)
+            self.recent.append(received)
             self.newest = received
 
     def _check_seq(self, boot: int, seq: int) -> str | None:
@@ -212,6 +219,7 @@ class PeerLink:
         peer_prefix: str | None = None,
         intercept: Intercept | None = None,
         boot_id: int | None = None,
+        steady_lag: SteadyLag | None = None,
     ) -> None:
         import zenoh  # here, not at module level: the stations' parsers (peer_of) start without Zenoh
 
@@ -226,6 +234,7 @@ class PeerLink:
         )  # fmt: skip
         self._own_type = own_type
         self.state_inbox = Inbox(peer_type, self._peer_boot_alive)
+        self.steady_lag = steady_lag
         self.impedance_inbox = Inbox(wire.MSG_IMPEDANCE, self._peer_boot_alive)
         self.peer_alive = False
         self._peer_tokens: set[str] = set()
@@ -272,6 +281,16 @@ class PeerLink:
     def take(self) -> Received | None:
         """Newest valid peer state with its delivery times, or None; never blocks."""
         return self.state_inbox.newest
+
+    def take_for(self, k: int) -> tuple[Received, Received] | None:
+        """The newest valid peer state and the one to use in control period k: the `steady_lag` reader's pick
+        (the newest without a reader); None before the first state. Never blocks."""
+        newest = self.state_inbox.newest
+        if newest is None:
+            return None
+        if self.steady_lag is None:
+            return newest, newest
+        return newest, self.steady_lag.pick(k, newest, list(self.state_inbox.recent))
 
     def publish(self, state: wire.MasterState | wire.SlaveState) -> int:
         """Publish own state stamped with boot_id, the next seq and time.time_ns(); return the seq.

@@ -44,6 +44,7 @@ from hil.cli_errors import (
     non_negative_float,
     positive_float,
     positive_int,
+    quantile,
     rate_hz,
     rerun_url,
     scheme_name,
@@ -70,6 +71,7 @@ from hil.net.link_security import (
     read_pem,
     user_name,
 )
+from hil.net.steady_lag import STEADY_LAG_QUANTILE, SteadyLag
 from hil.net.wire import DEFAULT_PREFIX
 from hil.net.zenoh_session import endpoint_arg, make_config, open_session
 from hil.runtime.scheduling import RT_PRIORITY
@@ -153,6 +155,7 @@ class StationOptions:
     rerun_recording_id: str | None
     spin_us: float
     rt_priority: int
+    steady_lag_quantile: float
 
 
 def build_parser(role: str) -> OneLineArgumentParser:
@@ -194,6 +197,11 @@ def build_parser(role: str) -> OneLineArgumentParser:
     p.add_argument(
         "--playout-delay-ms", type=delay_ms, metavar="MS",
         help="release each received state at its send time + MS (netem playout; needs synchronised clocks)",
+    )  # fmt: skip
+    p.add_argument(
+        "--steady-lag-quantile", type=quantile, default=STEADY_LAG_QUANTILE, metavar="Q",
+        help=f"read the peer's state of a steady lag, the Q quantile of the lags its newest state came at "
+        f"({STEADY_LAG_QUANTILE:g}: a state a little late is not read late; 0: the newest, as it comes)",
     )  # fmt: skip
     p.add_argument(
         "--spin-us", type=non_negative_float, default=SPIN_US, metavar="US",
@@ -248,6 +256,7 @@ def parse_options(role: str, argv: Sequence[str] | None) -> tuple[StationOptions
         rerun_recording_id=args.rerun_recording_id,
         spin_us=args.spin_us,
         rt_priority=args.rt_priority,
+        steady_lag_quantile=args.steady_lag_quantile,
     )
     return opts, args
 
@@ -428,7 +437,8 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
         opts.listen, opts.connect, opts.zenoh_config, opts.expected_delay_ms,
         security=opts.security, role=role.role, prefix=opts.prefix,
     )  # fmt: skip
-    link = PeerLink(session, role.role, prefix=opts.prefix, intercept=receive_hook)
+    steady_lag = SteadyLag(1.0 / role.rate_hz, opts.steady_lag_quantile) if opts.steady_lag_quantile else None
+    link = PeerLink(session, role.role, prefix=opts.prefix, intercept=receive_hook, steady_lag=steady_lag)
     profile = role.scaling if opts.node_id is None else dataclasses.replace(role.scaling, node_id=opts.node_id)
     device: Device | None = None
     code = 0
@@ -477,6 +487,8 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
         summary["link_security"] = opts.security.describe()
         # one-way delay of every accepted peer state: receive time minus the sender's send time
         summary[f"measured_delay_{link.peer}_to_{role.role}_ms"] = link.state_inbox.delays.summary_ms()
+        if link.steady_lag is not None:
+            summary["steady_lag"] = link.steady_lag.stats()
         link.close()
         if receive_hook is not None:
             receive_hook.stop()

@@ -42,6 +42,7 @@ def test_demo_writes_a_complete_run_directory(tmp_path, monkeypatch):
     # the slave's measured one-way delay is the requested 200 ms plus the transport's fraction of a ms
     d = m["measured_delay_ms"]
     assert 200.0 <= d["p50"] < 205.0 and d["count"] > 3000  # every state received, not once per cycle
+    assert 0.0 <= m["late_master_reads"]["fraction"] <= 1.0
     assert set(m["loop"]) == {"master", "slave"}
     for role in ("master", "slave"):
         assert set(m["loop"][role]) >= LOOP_KEYS
@@ -57,7 +58,10 @@ def test_demo_writes_a_complete_run_directory(tmp_path, monkeypatch):
         deadlines = loop["cycles"] + loop["skipped_deadlines"]
         assert loop["cycles"] == trace["t"].size and deadlines >= up_to_last_row, (role, loop)
         assert loop["cycles"] > deadlines / 2, (role, loop)
-        scheduling = json.loads((out / f"{role}_summary.json").read_text())["scheduling"]
+        summary = json.loads((out / f"{role}_summary.json").read_text())
+        # each reads the peer's state of one lag, fixed from the quantile of its first second's lags
+        assert summary["steady_lag"]["quantile"] == 0.95 and summary["steady_lag"]["lag_periods"] is not None
+        scheduling = summary["scheduling"]
         expected = "SCHED_FIFO 50" if fifo_allowed() else "SCHED_OTHER (SCHED_FIFO refused"
         assert scheduling.startswith(expected) and m["scheduling"][role] == scheduling, (role, scheduling)
     # the master runs the 6 s: 6000 deadlines, its last row no further from the end than its skipped deadlines
@@ -67,10 +71,10 @@ def test_demo_writes_a_complete_run_directory(tmp_path, monkeypatch):
     # the engine's figure for the same case on a host that misses the deadlines these stations missed (their
     # measured overruns, replayed by `teleop.overruns` at random places: the worst of 4 draws), the default
     # discrete laws' 0.04 mm on a quiet host, more as overruns widen their layers. The stations' misses are not
-    # random: the trace writer's flush every 0.5 s holds the GIL, and a loaded host stretches it to 4-10 ms;
-    # one at a pulse edge costs the most. Measured 0.7-1.4x in three quiet runs of this 6 s test, 4.2x in a CI
-    # run whose stations overran 1.5-1.7 % (0.365 mm against 0.056-0.094 mm for 8 draws); 5x leaves room, a
-    # broken loop gives mm to cm
+    # random: a loaded host stalls a station for several ms at a time, and one at a pulse edge costs the most.
+    # Measured 0.7-1.4x in three quiet runs of this 6 s test, 4.2x in a CI run whose stations overran 1.5-1.7 %
+    # (0.365 mm against 0.056-0.094 mm for 8 draws; the trace writer's flush then still held the GIL for
+    # 4-10 ms); 5x leaves room, a broken loop gives mm to cm
     overruns = Overruns.measured(m["loop"].values())
     ref = max(simulate(Scenario(delay_ms=200.0, duration_s=6.0, overruns=overruns, seed=seed)).metrics[
         "position_error_rms_m"] for seed in range(4))  # fmt: skip
@@ -141,14 +145,18 @@ def test_bad_arguments(tmp_path, args, match):
 
 
 def test_demo_with_receive_side_playout(tmp_path):
+    """The playout's stations, told to read the newest state (--steady-lag-quantile 0)."""
     out = tmp_path / "run"
-    r = demo("--mechanism", "playout", "--delay-ms", "100", "--duration", "4", "--out", str(out), "--no-plots")
+    r = demo("--mechanism", "playout", "--delay-ms", "100", "--duration", "4", "--out", str(out), "--no-plots",
+             "--steady-lag-quantile", "0")  # fmt: skip
     assert r.returncode == 0, r.stdout + r.stderr
     m = json.loads((out / "metrics.json").read_text())
     assert m["stable"] and not (out / "netem_stats.json").exists()
     # playout releases at the sender's clock + T: the measured delay is T to within a fraction of a ms
     assert 100.0 <= m["measured_delay_ms"]["p50"] < 100.5
     assert m["playout"]["slave"]["counts"]["delivered"] > 2000
+    for role in ("master", "slave"):
+        assert "steady_lag" not in json.loads((out / f"{role}_summary.json").read_text())
 
 
 def test_secured_demo_runs_over_mutual_tls_through_the_proxy(tmp_path, make_certs):

@@ -14,6 +14,7 @@ import zenoh
 
 from hil.net import wire
 from hil.net.link import DROP_REASONS, DelayStats, Inbox, PeerLink
+from hil.net.steady_lag import SteadyLag
 from hil.net.wire import MasterState, SlaveState
 from hil.net.zenoh_session import open_session
 from tests.hil.net.helpers import subscribed
@@ -296,3 +297,24 @@ def test_impedance_reports_reach_the_peer(pair: Pair) -> None:
         assert wait_for(lambda k=k: (r := pair.master.take_impedance()) is not None and r.msg.stiffness_npm == k)
     assert pair.master.take() is None  # a separate stream: no state was published
     assert pair.slave.take_impedance() is None
+
+
+def test_take_for_reads_the_state_of_the_steady_lag(pair: Pair) -> None:
+    """The slave's reader fixes its lag from its first read (window 1), then takes the master's state of period
+    k - L out of the inbox's recent states while newer ones are in."""
+    master, slave = pair.master, pair.slave
+    assert master is not None and pair.master_session is not None
+    slave.steady_lag = SteadyLag(1e-3, quantile=0.5, window=1)
+    assert slave.take_for(0) is None
+    assert wait_for(lambda: subscribed(pair.master_session, wire.state_key(PREFIX, "master")))
+    master.publish(master_state(10))
+    assert wait_for(lambda: slave.state_inbox.accepted == 1)
+    newest, used = slave.take_for(12)  # lag 2 periods: L = 2
+    assert used is newest and slave.steady_lag.lag_periods == 2
+    for k in range(11, 15):
+        master.publish(master_state(k))
+        assert wait_for(lambda k=k: master.counters()["sent"] == k - 9)  # paced, as above
+    assert wait_for(lambda: slave.state_inbox.accepted == 5)
+    newest, used = slave.take_for(14)  # the state of period 12, though 14's is in
+    assert newest.msg.t_s == pytest.approx(14e-3) and used.msg.t_s == pytest.approx(12e-3)
+    assert slave.steady_lag.stats()["older_than_newest_fraction"] == pytest.approx(0.5)

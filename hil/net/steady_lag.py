@@ -1,0 +1,89 @@
+"""Reading the peer's states at a steady lag, so that a state delivered a little late is not read late.
+
+A station reads the peer's newest state at the start of each of its control periods. Each state
+reaches it after the channel's delay plus a jitter (its sender's thread, the network or netem, its own
+Zenoh thread): 0.3-2 ms on a loaded two-core host. Whatever phase the two loops run at, a share of the
+periods then find the state of the period before, which the offline engine's delay line never delivers.
+
+`SteadyLag` instead reads, in period k, the state the peer sent in its period k - L. L (in periods) is
+fixed once, as the `quantile` of the lags at which the newest state stood over the first `window`
+periods (the newest state is read until then); it stays fixed, so that the delay the law sees is
+constant, as it is in the offline engine (a lag re-estimated as it goes moved between two values and
+made the delay vary). With the 0.95 quantile the state is there in about 95 % of the periods, at the
+cost of the one or two periods by which L exceeds the newest state's usual lag; a state later than
+that is read late, as without the reader. The peer's period is taken from the state's time (its t_s,
+k_peer periods of the same length): no common clock is needed. A new peer incarnation (another boot_id)
+starts over. quantile 0 reads the newest state, as it comes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from hil.net.link import Received
+
+STEADY_LAG_QUANTILE = 0.95  # the stations' default
+
+
+class SteadyLag:
+    """The peer's states read at a steady lag: see the module docstring. period_s (s): both stations' control
+    period; quantile in [0, 1); window: the periods whose lags fix L."""
+
+    def __init__(self, period_s: float, quantile: float = 0.95, window: int = 1000) -> None:
+        if not period_s > 0:
+            raise ValueError(f"period_s must be > 0, got {period_s}")
+        if not 0.0 <= quantile < 1.0:
+            raise ValueError(f"quantile must be in [0, 1), got {quantile}")
+        if window < 1:
+            raise ValueError(f"window must be >= 1, got {window}")
+        self.period_s = period_s
+        self.quantile = quantile
+        self.window = window
+        self._lags: list[int] = []
+        self._boot: int | None = None
+        self.lag_periods: int | None = None  # L, once fixed
+        self.reads = 0
+        self.older_than_newest = 0  # reads that took a state older than the newest (its lag was above L)
+
+    def _peer_period(self, received: Received) -> int:
+        return round(received.msg.t_s / self.period_s)
+
+    def pick(self, k: int, newest: Received, recent: Sequence[Received]) -> Received:
+        """The state to use in period k: of the states received (`recent`, oldest first, newest among them),
+        the newest from the peer's period k - L or before; the newest state if there is none such."""
+        self.reads += 1
+        if newest.msg.boot_id != self._boot:
+            self._boot = newest.msg.boot_id
+            self._lags.clear()
+            self.lag_periods = None
+        if self.quantile == 0.0:
+            return newest
+        lag = k - self._peer_period(newest)
+        steady = self.lag_periods
+        if steady is None:
+            self._lags.append(lag)
+            if len(self._lags) >= self.window:
+                self.lag_periods = sorted(self._lags)[min(len(self._lags) - 1, int(self.quantile * len(self._lags)))]
+                self._lags.clear()
+            return newest
+        if lag >= steady:
+            return newest
+        target = k - steady
+        chosen = newest
+        for r in recent:
+            if r.msg.boot_id == self._boot and self._peer_period(r) <= target:
+                chosen = r
+        if chosen is not newest:
+            self.older_than_newest += 1
+        return chosen
+
+    def stats(self) -> dict[str, Any]:
+        """For the station's summary: the quantile, L (periods; None until fixed), the reads and the share
+        of them that took a state older than the newest."""
+        return {
+            "quantile": self.quantile,
+            "lag_periods": self.lag_periods,
+            "reads": self.reads,
+            "older_than_newest_fraction": self.older_than_newest / self.reads if self.reads else 0.0,
+        }
