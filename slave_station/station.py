@@ -85,7 +85,7 @@ class SlaveRole:
             age_ms = age_ns * 1e-6
             delay_ms = (used.recv_time_ns - msg.send_time_ns) * 1e-6
             fresh = age_ns < self.watchdog_ns
-            echo = (msg.seq, msg.send_time_ns, used.recv_time_ns)
+            echo = (rx.msg.seq, rx.msg.send_time_ns, rx.recv_time_ns)  # the newest: the transport's round trip
             if fresh and self.first_data_t_s is None:
                 self.first_data_t_s = t_s
         elif target is not None:
