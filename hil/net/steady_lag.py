@@ -70,13 +70,12 @@ class SteadyLag:
         if lag >= steady:
             return newest
         target = k - steady
-        chosen = newest
-        for r in recent:
+        for r in reversed(recent):  # newest first: the first at or before the target
             if r.msg.boot_id == self._boot and self._peer_period(r) <= target:
-                chosen = r
-        if chosen is not newest:
-            self.older_than_newest += 1
-        return chosen
+                if r is not newest:
+                    self.older_than_newest += 1
+                return r
+        return newest
 
     def stats(self) -> dict[str, Any]:
         """For the station's summary: the quantile, L (periods; None until fixed), the reads and the share
