@@ -38,6 +38,7 @@ EXTRA_SUMMARY = (
     ("measured_delay_ms", "measured delay p50/p99/max (ms)"),
     ("loop.master", "master loop p50/p99 (us), work p50/p99 (us), overruns"),
     ("loop.slave", "slave loop p50/p99 (us), work p50/p99 (us), overruns"),
+    ("late_master_reads", "late master reads, most periods"),
 )
 
 
@@ -224,6 +225,8 @@ def run(args: argparse.Namespace) -> int:
             value = value.get(part, {}) if isinstance(value, dict) else {}
         if key == "measured_delay_ms" and value:
             print(f"  {label:<28} {value['p50']:.3f} / {value['p99']:.3f} / {value['max']:.3f}")
+        elif key == "late_master_reads" and value:
+            print(f"  {label:<28} {100 * value['fraction']:.1f} %, {value['periods_max']}")
         elif value:
             print(
                 f"  {label:<28} {value['period_error_p50_us']:.0f} / {value['period_error_p99_us']:.0f}, "

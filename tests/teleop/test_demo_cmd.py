@@ -34,7 +34,7 @@ def test_demo_writes_a_complete_run_directory(tmp_path, monkeypatch):
     out = tmp_path / "run"
     r = demo("--delay-ms", "200", "--duration", "6", "--out", str(out))
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "measured delay" in r.stdout
+    assert "measured delay" in r.stdout and "late master reads" in r.stdout
     m = json.loads((out / "metrics.json").read_text())
     assert m["stable"] is True and m["delay_ms"] == 200.0
     for key in ("position_error_rms_m", "force_error_rms_n", "master_chattering_rms_n", "slave_control_effort_rms_n"):
