@@ -14,6 +14,7 @@ import pytest
 from hil.record.trace import TraceWriter, read_trace
 from hil.runtime.loop import CycleLoop, TraceQueue, limit_malloc_arenas
 from tests.scheduling import fifo_allowed
+from tests.waiting import wait_for
 
 STATS_KEYS = {"rate_hz", "period_error_p50_us", "period_error_p99_us", "overruns", "cpu_percent"}
 
@@ -188,9 +189,7 @@ def test_trace_queue_wraps_its_ring_in_order(tmp_path: Path) -> None:
     path = tmp_path / "t.arrows"
     q = TraceQueue(TraceWriter(path, ["k", "x"], flush_every_s=0.05), maxlen=64, poll_s=0.002)
     for k in range(1000):  # 15 times round the ring, rows taken out in one block or two
-        deadline = time.monotonic() + 5.0
-        while q.queued >= q.maxlen and time.monotonic() < deadline:
-            time.sleep(0.001)  # room comes when the writer thread takes rows out
+        wait_for(lambda: q.queued < q.maxlen, 5.0, "room in the ring (the writer thread takes rows out)")
         assert q.put((float(k), -0.5 * k))
     q.close()
     data = read_trace(path)
