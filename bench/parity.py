@@ -22,18 +22,14 @@ import tempfile
 from dataclasses import replace
 from pathlib import Path
 
+from cycle_budget import cpu_times  # bench/, beside this script
+
 from teleop.engine import simulate
 from teleop.overruns import Overruns
 from teleop.scenario import Scenario
 
 LOW, HIGH = 0.8, 1.25
 ERRORS = ("position_error_rms_m", "force_error_rms_n")
-
-
-def cpu_times() -> tuple[int, int]:
-    """Steal and total CPU time of the host so far (jiffies, /proc/stat)."""
-    fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-    return fields[7] if len(fields) > 7 else 0, sum(fields)
 
 
 def main() -> None:

@@ -290,7 +290,7 @@ class PeerLink:
             return None
         if self.steady_lag is None:
             return newest, newest
-        return newest, self.steady_lag.pick(k, newest, list(self.state_inbox.recent))
+        return newest, self.steady_lag.pick(k, newest, self.state_inbox.recent)
 
     def publish(self, state: wire.MasterState | wire.SlaveState) -> int:
         """Publish own state stamped with boot_id, the next seq and time.time_ns(); return the seq.

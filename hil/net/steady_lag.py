@@ -18,7 +18,7 @@ starts over. quantile 0 reads the newest state, as it comes.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable
 from typing import Any
 
 from hil.net.link import Received
@@ -49,9 +49,10 @@ class SteadyLag:
     def _peer_period(self, received: Received) -> int:
         return round(received.msg.t_s / self.period_s)
 
-    def pick(self, k: int, newest: Received, recent: Sequence[Received]) -> Received:
-        """The state to use in period k: of the states received (`recent`, oldest first, newest among them),
-        the newest from the peer's period k - L or before; the newest state if there is none such."""
+    def pick(self, k: int, newest: Received, recent: Iterable[Received]) -> Received:
+        """The state to use in period k: of the states received (`recent`, oldest first, newest among them;
+        copied only when the newest is too new, so an inbox's deque may be passed as it fills), the newest
+        from the peer's period k - L or before; the newest state if there is none such."""
         self.reads += 1
         if newest.msg.boot_id != self._boot:
             self._boot = newest.msg.boot_id
@@ -70,7 +71,7 @@ class SteadyLag:
         if lag >= steady:
             return newest
         target = k - steady
-        for r in reversed(recent):  # newest first: the first at or before the target
+        for r in reversed(list(recent)):  # newest first: the first at or before the target
             if r.msg.boot_id == self._boot and self._peer_period(r) <= target:
                 if r is not newest:
                     self.older_than_newest += 1

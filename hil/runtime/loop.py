@@ -250,7 +250,7 @@ class TraceQueue:
 
     def put(self, row: Sequence[float]) -> bool:
         """Queue one row (column order of the writer); False (and counted) if the queue is full."""
-        if self._put - self._taken >= self.maxlen or self.error is not None:
+        if self.queued >= self.maxlen or self.error is not None:
             self.dropped += 1
             return False
         try:
@@ -279,7 +279,7 @@ class TraceQueue:
     def _drain_loop(self) -> None:
         try:
             while not self._closing.wait(self.poll_s):
-                if self._put != self._taken:
+                if self.queued:
                     self._drain()
                 else:
                     self.writer.flush()
