@@ -23,6 +23,13 @@ becomes the sequence's new reference (`seq_resyncs`; a huge seq had raised the b
 A receive-side hook (e.g. a netem playout buffer) can sit between Zenoh's callback and the
 inbox: `intercept(deliver) -> push`, where Zenoh calls `push(payload, received_ns)` and the hook
 later calls `deliver(payload)`. The link does not own the hook: close it after the link.
+
+A link delivers in one of two ways. By default Zenoh calls the push from a Python thread of its own as
+each sample arrives. A `polled` link (the stations') instead leaves the samples in a Zenoh ring channel
+(no Python thread, no GIL) until the owner's control thread calls `poll()`, which `take_for` and `take` do:
+the receiving thread then never takes the GIL from the control thread (at 2 kHz on two cores that
+contention overran 2-6 % of the periods). A polled inbox's `recv_time_ns` is when the owner polled, the
+start of the first period that found the sample, so its delays include that wait (under one period).
 """
 
 from __future__ import annotations
@@ -54,6 +61,7 @@ DROP_REASONS: tuple[str, ...] = tuple(r.value for r in wire.Reason) + LINK_REASO
 _RETIRED_BOOTS = 8
 RECENT = 16  # accepted states an inbox keeps for a steady-lag reader
 RESYNC_AFTER = 50  # consecutive old_seq payloads of the current incarnation before the sequence re-syncs
+POLL_CAPACITY = 4096  # samples a polled subscriber keeps between polls (the oldest go first)
 
 
 def new_boot_id() -> int:
@@ -74,8 +82,8 @@ class Received:
     """A validated message and when it was delivered to the inbox."""
 
     msg: wire.Message
-    recv_time_ns: int  # time.time_ns() at delivery (sender's send_time_ns is on the same clock)
-    recv_mono_ns: int  # time.monotonic_ns() at delivery (for ages and watchdogs)
+    recv_time_ns: int  # time.time_ns() at delivery, or at the poll (sender's send_time_ns is on the same clock)
+    recv_mono_ns: int  # time.monotonic_ns() at delivery, or at the poll (for ages and watchdogs)
 
 
 class DelayStats:
@@ -207,6 +215,8 @@ class PeerLink:
     Own keys are under `prefix`, the peer's under `peer_prefix` (default: the same; a relay that
     republishes under another prefix can be put in between).
 
+    polled: keep received samples until `poll()` (see the module docstring); else delivered as they come.
+
     The session belongs to the caller: call `close()` on the link, then `session.close()`.
     """
 
@@ -220,6 +230,7 @@ class PeerLink:
         intercept: Intercept | None = None,
         boot_id: int | None = None,
         steady_lag: SteadyLag | None = None,
+        polled: bool = False,
     ) -> None:
         import zenoh  # here, not at module level: the stations' parsers (peer_of) start without Zenoh
 
@@ -248,6 +259,7 @@ class PeerLink:
             "congestion_control": zenoh.CongestionControl.DROP,
         }
         self._closers: list[Callable[[], None]] = []
+        self._polled: list[tuple[zenoh.Subscriber, PushFn]] = []
         self._sender = Sender(f"{role}-sender")
         self._state_pub = session.declare_publisher(wire.state_key(prefix, role), **qos)
         self._closers.append(self._state_pub.undeclare)
@@ -258,7 +270,11 @@ class PeerLink:
             (wire.impedance_key(self.peer_prefix, self.peer), self.impedance_inbox),
         ):
             push = _direct(inbox.deliver) if intercept is None else intercept(inbox.deliver)
-            sub = session.declare_subscriber(key, _on_sample(push))
+            if polled:
+                sub = session.declare_subscriber(key, zenoh.handlers.RingChannel(POLL_CAPACITY))
+                self._polled.append((sub, push))
+            else:
+                sub = session.declare_subscriber(key, _on_sample(push))
             self._closers.append(sub.undeclare)
         liveliness = session.liveliness()
         self._token = liveliness.declare_token(wire.alive_key(prefix, role, self.boot_id))
@@ -278,13 +294,25 @@ class PeerLink:
         """The peer's liveliness token is present (the start-up condition for enabling a drive)."""
         return self.peer_alive
 
+    def poll(self) -> int:
+        """A polled link: hand every sample received since the last poll to its inbox (or hook), in order;
+        return how many. Never blocks; 0 on a link that is not polled."""
+        n = 0
+        for sub, push in self._polled:
+            while (sample := sub.try_recv()) is not None:
+                push(sample.payload.to_bytes(), time.time_ns())
+                n += 1
+        return n
+
     def take(self) -> Received | None:
-        """Newest valid peer state with its delivery times, or None; never blocks."""
+        """Newest valid peer state with its delivery times, or None (a polled link polls first); never blocks."""
+        self.poll()
         return self.state_inbox.newest
 
     def take_for(self, k: int) -> tuple[Received, Received] | None:
         """The newest valid peer state and the one to use in control period k: the `steady_lag` reader's pick
-        (the newest without a reader); None before the first state. Never blocks."""
+        (the newest without a reader); None before the first state. A polled link polls first. Never blocks."""
+        self.poll()
         newest = self.state_inbox.newest
         if newest is None:
             return None
@@ -311,7 +339,8 @@ class PeerLink:
         return self._impedance_seq
 
     def take_impedance(self) -> Received | None:
-        """Newest valid impedance report of the peer, or None; never blocks."""
+        """Newest valid impedance report of the peer, or None (a polled link: as of its last poll); never
+        blocks."""
         return self.impedance_inbox.newest
 
     def counters(self) -> dict[str, int]:

@@ -438,7 +438,9 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
         security=opts.security, role=role.role, prefix=opts.prefix,
     )  # fmt: skip
     steady_lag = SteadyLag(1.0 / role.rate_hz, opts.steady_lag_quantile) if opts.steady_lag_quantile else None
-    link = PeerLink(session, role.role, prefix=opts.prefix, intercept=receive_hook, steady_lag=steady_lag)
+    link = PeerLink(
+        session, role.role, prefix=opts.prefix, intercept=receive_hook, steady_lag=steady_lag, polled=True
+    )
     profile = role.scaling if opts.node_id is None else dataclasses.replace(role.scaling, node_id=opts.node_id)
     device: Device | None = None
     code = 0
@@ -472,6 +474,7 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
             code = EXIT_DRIVE
             return code
         _log(role.role, f"{link.peer} seen, drive enabled, running at {role.rate_hz:g} Hz")
+        link.poll()  # what came while the drive was enabled: not in the first period's work
         summary.update(_run_loop(opts, role, device, link, loop_holder, stop))
         if device.lost:
             code = EXIT_DRIVE_LOST
