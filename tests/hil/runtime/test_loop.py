@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import threading
@@ -127,6 +128,30 @@ def test_cycle_exception_propagates_and_restores_switch_interval() -> None:
         loop.run()
     assert loop.stats()["cycles"] == 4
     assert sys.getswitchinterval() == before
+
+
+def test_the_heap_is_frozen_while_the_loop_runs_and_unfrozen_after() -> None:
+    """Objects made before run() sit in the permanent generation during the cycles (the collections the cycles
+    trigger do not scan them), also when a cycle raises; a caller's own frozen objects stay frozen after."""
+    assert gc.get_freeze_count() == 0  # nothing in this process froze the heap
+    setup = [[] for _ in range(1000)]  # tracked containers made before the loop
+    seen: list[int] = []
+
+    def cycle(k: int, d: int) -> None:
+        seen.append(gc.get_freeze_count())
+        if len(seen) == 3:
+            raise RuntimeError("third cycle")
+
+    with pytest.raises(RuntimeError):
+        CycleLoop(cycle, rate_hz=1000.0, duration_s=5.0).run()
+    assert len(seen) == 3 and min(seen) >= len(setup) and gc.get_freeze_count() == 0
+    gc.freeze()
+    try:
+        frozen = gc.get_freeze_count()
+        CycleLoop(lambda k, d: None, rate_hz=1000.0, duration_s=0.005).run()
+        assert gc.get_freeze_count() >= frozen
+    finally:
+        gc.unfreeze()
 
 
 def _in_thread(fn):  # the scheduling of pytest's own thread stays as it is, whatever fn does to its thread
