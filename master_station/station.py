@@ -35,7 +35,7 @@ if TYPE_CHECKING:
     from netem.playout import PlayoutHook
 
 TRACE_COLUMNS = (
-    "t", "x_m", "dx_m", "f_h", "u_m", "s_m", "x_s_rx", "f_e_rx", "rx_delay_ms", "slave_fresh", "wave_rx",
+    "t", "x_m", "dx_m", "f_h", "u_m", "s_m", "t_s_rx", "x_s_rx", "f_e_rx", "rx_delay_ms", "slave_fresh", "wave_rx",
     "target_m", "target_b", "target_k", "target_f0",
 )  # fmt: skip
 NO_TARGET = (float("nan"),) * 4
@@ -79,14 +79,14 @@ class MasterRole:
             link.publish(wire.MasterState(t_s, x, v, f, 0.0, 0.0, 0.0, self.scheme_id))
             check_peer_controller(self.config.controller, "slave", rx.msg.controller)
         slave = SLAVE_AT_REST
-        x_s = f_e = delay_ms = float("nan")
+        t_s_rx = x_s = f_e = delay_ms = float("nan")
         fresh = False
         report = link.take_impedance()
         estimate = None if report is None else _model(report.msg)
         if rx is not None and used is not None:  # used: the state of the steady lag (the newest, rx, without one)
             msg = used.msg
             slave = SlaveSample(msg.x_s, msg.dx_s, msg.f_e, msg.wave, estimate)
-            x_s, f_e = msg.x_s, msg.f_e
+            t_s_rx, x_s, f_e = msg.t_s, msg.x_s, msg.f_e
             delay_ms = (used.recv_time_ns - msg.send_time_ns) * 1e-6
             fresh = now_mono_ns - rx.recv_mono_ns < self.slave_timeout_ns and link.peer_alive
             if fresh and self._world is not None and self.operator_start_s is None and self.slave_tracks(msg):
@@ -111,7 +111,7 @@ class MasterRole:
         tg = cmd.target
         rendered = NO_TARGET if tg is None else (tg.mass_kg, tg.damping_nspm, tg.stiffness_npm, tg.offset_n)
         row = (
-            t_s, fb.position_m, fb.velocity_mps, fb.force_n, cmd.u_n, cmd.s, x_s, f_e, delay_ms, float(fresh),
+            t_s, fb.position_m, fb.velocity_mps, fb.force_n, cmd.u_n, cmd.s, t_s_rx, x_s, f_e, delay_ms, float(fresh),
             slave.wave, *rendered,
         )  # fmt: skip
         return step.u_n, row

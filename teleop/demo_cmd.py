@@ -39,6 +39,7 @@ EXTRA_SUMMARY = (
     ("loop.master", "master loop p50/p99 (us), work p50/p99 (us), overruns"),
     ("loop.slave", "slave loop p50/p99 (us), work p50/p99 (us), overruns"),
     ("late_master_reads", "late master reads, most periods"),
+    ("late_slave_reads", "late slave reads, most periods"),
 )
 
 
@@ -225,7 +226,7 @@ def run(args: argparse.Namespace) -> int:
             value = value.get(part, {}) if isinstance(value, dict) else {}
         if key == "measured_delay_ms" and value:
             print(f"  {label:<28} {value['p50']:.3f} / {value['p99']:.3f} / {value['max']:.3f}")
-        elif key == "late_master_reads" and value:
+        elif key in ("late_master_reads", "late_slave_reads") and value:
             print(f"  {label:<28} {100 * value['fraction']:.1f} %, {value['periods_max']}")
         elif value:
             print(

@@ -94,31 +94,32 @@ def _tracking_window(
     return float(first + warmup_s), float(t[fresh][-1])
 
 
-def usual_lag_s(slave: dict[str, np.ndarray], rate_hz: float) -> float | None:
-    """The slave's usual lag behind the master's time (s): the median of its t - t_m_rx over the cycles that
-    read a master state, in whole periods; None if no cycle read one (or the trace has no t_m_rx)."""
-    tm = slave.get("t_m_rx")
+def usual_lag_s(reader: dict[str, np.ndarray], rate_hz: float, rx_column: str) -> float | None:
+    """A station's usual lag behind its peer's time (s): the median of its t - rx_column (the peer's time of the
+    state read: t_m_rx on the slave, t_s_rx on the master) over the cycles that read a state, in whole periods;
+    None if no cycle read one (or the trace has no such column)."""
+    tm = reader.get(rx_column)
     if tm is None or not np.isfinite(tm).any():
         return None
     read = np.isfinite(tm)
-    return float(np.round(np.median(slave["t"][read] - tm[read]) * rate_hz) / rate_hz)
+    return float(np.round(np.median(reader["t"][read] - tm[read]) * rate_hz) / rate_hz)
 
 
-def late_master_reads(
-    slave: dict[str, np.ndarray], master_end_s: float, rate_hz: float, window: np.ndarray
+def late_reads(
+    reader: dict[str, np.ndarray], rx_column: str, peer_end_s: float, rate_hz: float, window: np.ndarray
 ) -> dict[str, Any] | None:
-    """How often the slave's cycles in `window` read a master state older than the usual lag (one that came
-    late, or that the master never sent): their fraction of the cycles that read one, and the most periods
-    by which a read was late. Cycles due a state from after the master's last one (master_end_s, its time)
-    do not count: the master had stopped. The offline engine's delay line has none. None without master
-    states read."""
-    lag = usual_lag_s(slave, rate_hz)
+    """How often a station's cycles in `window` read a peer state older than its usual lag (one that came late,
+    or that the peer never sent): their fraction of the cycles that read one, and the most periods by which a
+    read was late. rx_column: the peer's time of the state read (`usual_lag_s`). Cycles due a state from after
+    the peer's last one (peer_end_s, its time) do not count: the peer had stopped. The offline engine's delay
+    line has none. None without peer states read."""
+    lag = usual_lag_s(reader, rate_hz, rx_column)
     if lag is None:
         return None
-    read = window & np.isfinite(slave["t_m_rx"]) & (slave["t"] - lag <= master_end_s + 0.5 / rate_hz)
+    read = window & np.isfinite(reader[rx_column]) & (reader["t"] - lag <= peer_end_s + 0.5 / rate_hz)
     if not read.any():
         return None
-    late_periods = np.round((slave["t"][read] - slave["t_m_rx"][read] - lag) * rate_hz)
+    late_periods = np.round((reader["t"][read] - reader[rx_column][read] - lag) * rate_hz)
     return {"fraction": float(np.mean(late_periods > 0)), "periods_max": int(max(0.0, late_periods.max()))}
 
 
@@ -130,7 +131,7 @@ def nominal_errors(
     common clock). Where the master's trace does not reach, the slave's own e_p and e_f (against the state read)."""
     if "t_m_rx" not in slave or not {"x_m", "f_h"} <= master.keys() or master["t"].size < 2:
         return slave["e_p"], slave["e_f"]
-    lag = usual_lag_s(slave, rate_hz)
+    lag = usual_lag_s(slave, rate_hz, "t_m_rx")
     if lag is None:
         return slave["e_p"], slave["e_f"]
     t, read = slave["t"], np.isfinite(slave["t_m_rx"])
@@ -174,7 +175,9 @@ def hil_metrics(sc: Scenario, run_dir: Path, ended: str = "completed") -> dict[s
         m.update(tracking_metrics(slave["t"][window], e_p[window], e_f[window], start))
         m["received_state_errors"] = tracking_metrics(slave["t"][window], slave["e_p"][window], slave["e_f"][window],
                                                       start)  # fmt: skip
-        m["late_master_reads"] = late_master_reads(slave, float(master["t"][-1]), sc.rate_hz, window)
+        m["late_master_reads"] = late_reads(slave, "t_m_rx", float(master["t"][-1]), sc.rate_hz, window)
+        master_window = (master["t"] >= start) & (master["t"] <= end)  # the clocks start together within a cycle
+        m["late_slave_reads"] = late_reads(master, "t_s_rx", float(slave["t"][-1]), sc.rate_hz, master_window)
         m["tracking_window_s"] = [start, end]
         m["operator_start_s"] = ms.get("operator_start_s")
         m.update(effort_metrics("master", master["u_m"], sc.rate_hz))

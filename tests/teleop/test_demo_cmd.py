@@ -42,7 +42,8 @@ def test_demo_writes_a_complete_run_directory(tmp_path, monkeypatch):
     # the slave's measured one-way delay is the requested 200 ms plus the transport's fraction of a ms
     d = m["measured_delay_ms"]
     assert 200.0 <= d["p50"] < 205.0 and d["count"] > 3000  # every state received, not once per cycle
-    assert 0.0 <= m["late_master_reads"]["fraction"] <= 1.0
+    assert 0.0 <= m["late_master_reads"]["fraction"] <= 1.0 and 0.0 <= m["late_slave_reads"]["fraction"] <= 1.0
+    assert "late slave reads" in r.stdout
     assert set(m["loop"]) == {"master", "slave"}
     for role in ("master", "slave"):
         assert set(m["loop"][role]) >= LOOP_KEYS

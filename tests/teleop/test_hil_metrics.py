@@ -8,7 +8,7 @@ import pytest
 
 from hil.config import with_overrides
 from hil.record.trace import TraceWriter
-from teleop.hil_metrics import hil_metrics, late_master_reads, nominal_errors
+from teleop.hil_metrics import hil_metrics, late_reads, nominal_errors
 from teleop.scenario import Scenario
 
 
@@ -116,6 +116,28 @@ def test_a_cycle_that_read_an_older_state_is_measured_against_where_the_master_w
     assert m["received_state_errors"]["position_error_rms_m"] == pytest.approx(v * 1e-3 * np.sqrt(0.05), rel=0.02)
     assert m["late_master_reads"]["fraction"] == pytest.approx(0.05, abs=0.002)  # 1 cycle of every 20
     assert m["late_master_reads"]["periods_max"] == 1
+    assert m["late_slave_reads"] is None  # a master trace without t_s_rx (as before it was recorded)
+
+
+def test_the_masters_late_reads_of_slave_states(tmp_path):
+    """The master's trace has the slave time of the state it read (t_s_rx): its usual lag is T = 20 ms, and one
+    cycle in ten read the state of two periods before."""
+    n = 3000
+    t = np.arange(n) * 1e-3
+    zeros = np.zeros(n)
+    older = (np.arange(n) % 10) == 3
+    master = {"t": t, "x_m": zeros, "dx_m": zeros, "f_h": zeros, "u_m": zeros,
+              "t_s_rx": np.where(t < 0.020, np.nan, t - 0.020 - np.where(older, 2e-3, 0.0))}  # fmt: skip
+    slave = {"t": t, "x_s": zeros, "dx_s": zeros, "f_e": zeros, "u_s": zeros, "e_p": zeros, "e_f": zeros,
+             "rx_age_ms": np.ones(n), "t_m_rx": t - 0.020}  # fmt: skip
+    _write(tmp_path / "master_trace.arrows", master)
+    _write(tmp_path / "slave_trace.arrows", slave)
+    for role in ("master", "slave"):
+        (tmp_path / f"{role}_summary.json").write_text(json.dumps({"exit_code": 0}))
+    m = hil_metrics(with_overrides(Scenario(), {"duration_s": 3.0, "warmup_s": 0.5, "delay_ms": 20.0}), tmp_path)
+    assert m["late_slave_reads"]["fraction"] == pytest.approx(0.1, abs=0.002)
+    assert m["late_slave_reads"]["periods_max"] == 2
+    assert m["late_master_reads"] == {"fraction": 0.0, "periods_max": 0}
 
 
 def test_late_master_reads_count_the_periods_a_read_was_behind_the_usual_lag():
@@ -124,14 +146,14 @@ def test_late_master_reads_count_the_periods_a_read_was_behind_the_usual_lag():
     behind[100:103] = [1e-3, 2e-3, 3e-3]  # three reads in a row of the same state: 1, 2, 3 periods late
     slave = {"t": t, "t_m_rx": np.where(t < 0.010, np.nan, t - 0.200 - behind)}
     everywhere = np.ones(1000, dtype=bool)
-    late = late_master_reads(slave, 10.0, 1000.0, everywhere)
+    late = late_reads(slave, "t_m_rx", 10.0, 1000.0, everywhere)
     assert late == {"fraction": pytest.approx(3 / 990), "periods_max": 3}
-    assert late_master_reads(slave, 10.0, 1000.0, t < 0.010) is None  # no state read in that window
-    assert late_master_reads({"t": t}, 10.0, 1000.0, everywhere) is None
+    assert late_reads(slave, "t_m_rx", 10.0, 1000.0, t < 0.010) is None  # no state read in that window
+    assert late_reads({"t": t}, "t_m_rx", 10.0, 1000.0, everywhere) is None
 
 
 def test_reads_after_the_master_stopped_are_not_late():
     """The master's trace ends at master time 0.5 s; the slave (lag 0.2 s) goes on reading its last state."""
     t = np.arange(1000) * 1e-3
     slave = {"t": t, "t_m_rx": np.minimum(t - 0.200, 0.5)}
-    assert late_master_reads(slave, 0.5, 1000.0, t >= 0.2) == {"fraction": 0.0, "periods_max": 0}
+    assert late_reads(slave, "t_m_rx", 0.5, 1000.0, t >= 0.2) == {"fraction": 0.0, "periods_max": 0}
