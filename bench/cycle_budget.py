@@ -9,7 +9,7 @@ with pass/fail against the targets:
 --baseline DIR runs the same cases with the project checked out in DIR (its own .venv) first, in the same
 run, so that a change is compared on the same machine under the same load; the load average and the CPU
 time the hypervisor took from this VM during each run (steal, /proc/stat) are recorded, with the run's rms
-e_p and e_f and its late master reads (metrics.json).
+e_p and e_f and its late master and slave reads (metrics.json).
 Run: .venv/bin/python bench/cycle_budget.py [--rates 1000,2000] [--duration 20] [--baseline /path/to/old/tree]
 """
 
@@ -71,7 +71,8 @@ def run_demo(tree: Path, rate: float, duration: float, delay_ms: float, out: Pat
     metrics_path = out / "metrics.json"
     if metrics_path.exists():
         metrics = json.loads(metrics_path.read_text())
-        result.update({k: metrics.get(k) for k in ("position_error_rms_m", "force_error_rms_n", "late_master_reads")})
+        result.update({k: metrics.get(k) for k in ("position_error_rms_m", "force_error_rms_n", "late_master_reads",
+                                                 "late_slave_reads")})
     return result
 
 
