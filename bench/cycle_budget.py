@@ -71,8 +71,8 @@ def run_demo(tree: Path, rate: float, duration: float, delay_ms: float, out: Pat
     metrics_path = out / "metrics.json"
     if metrics_path.exists():
         metrics = json.loads(metrics_path.read_text())
-        result.update({k: metrics.get(k) for k in ("position_error_rms_m", "force_error_rms_n", "late_master_reads",
-                                                 "late_slave_reads")})
+        keys = ("position_error_rms_m", "force_error_rms_n", "late_master_reads", "late_slave_reads")
+        result.update({k: metrics.get(k) for k in keys})
     return result
 
 
