@@ -6,14 +6,14 @@ Zenoh thread): 0.3-2 ms on a loaded two-core host. Whatever phase the two loops 
 periods then find the state of the period before, which the offline engine's delay line never delivers.
 
 `SteadyLag` instead reads, in period k, the state the peer sent in its period k - L. L (in periods) is
-fixed once, as the `quantile` of the lags at which the newest state stood over the first `window`
-periods (the newest state is read until then); it stays fixed, so that the delay the law sees is
-constant, as it is in the offline engine (a lag re-estimated as it goes moved between two values and
-made the delay vary). With the 0.95 quantile the state is there in about 95 % of the periods, at the
-cost of the one or two periods by which L exceeds the newest state's usual lag; a state later than
-that is read late, as without the reader. The peer's period is taken from the state's time (its t_s,
-k_peer periods of the same length): no common clock is needed. A new peer incarnation (another boot_id)
-starts over. quantile 0 reads the newest state, as it comes.
+fixed once, as the `quantile` of the lags at which the newest state stood over the first `window` periods
+(by default those of the first second; the newest state is read until then); it stays fixed, so that the
+delay the law sees is constant, as it is in the offline engine (a lag re-estimated as it goes moved
+between two values and made the delay vary). With the 0.95 quantile the state is there in about 95 % of
+the periods, at the cost of the one or two periods by which L exceeds the newest state's usual lag; a
+state later than that is read late, as without the reader. The peer's period is taken from the state's
+time (its t_s, k_peer periods of the same length): no common clock is needed. A new peer incarnation
+(another boot_id) starts over. quantile 0 reads the newest state, as it comes.
 """
 
 from __future__ import annotations
@@ -28,13 +28,15 @@ STEADY_LAG_QUANTILE = 0.95  # the stations' default
 
 class SteadyLag:
     """The peer's states read at a steady lag: see the module docstring. period_s (s): both stations' control
-    period; quantile in [0, 1); window: the periods whose lags fix L."""
+    period; quantile in [0, 1); window: the periods whose lags fix L (None: those of the first second)."""
 
-    def __init__(self, period_s: float, quantile: float = 0.95, window: int = 1000) -> None:
+    def __init__(self, period_s: float, quantile: float = 0.95, window: int | None = None) -> None:
         if not period_s > 0:
             raise ValueError(f"period_s must be > 0, got {period_s}")
         if not 0.0 <= quantile < 1.0:
             raise ValueError(f"quantile must be in [0, 1), got {quantile}")
+        if window is None:
+            window = max(1, round(1.0 / period_s))
         if window < 1:
             raise ValueError(f"window must be >= 1, got {window}")
         self.period_s = period_s

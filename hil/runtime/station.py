@@ -437,10 +437,7 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
         opts.listen, opts.connect, opts.zenoh_config, opts.expected_delay_ms,
         security=opts.security, role=role.role, prefix=opts.prefix,
     )  # fmt: skip
-    steady_lag = (  # L from the first second's lags, at any rate
-        SteadyLag(1.0 / role.rate_hz, opts.steady_lag_quantile, window=max(1, round(role.rate_hz)))
-        if opts.steady_lag_quantile else None
-    )
+    steady_lag = SteadyLag(1.0 / role.rate_hz, opts.steady_lag_quantile) if opts.steady_lag_quantile else None
     link = PeerLink(
         session, role.role, prefix=opts.prefix, intercept=receive_hook, steady_lag=steady_lag, polled=True
     )
