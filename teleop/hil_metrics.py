@@ -182,9 +182,9 @@ def hil_metrics(sc: Scenario, run_dir: Path, ended: str = "completed") -> dict[s
         m["operator_start_s"] = ms.get("operator_start_s")
         m.update(effort_metrics("master", master["u_m"], sc.rate_hz))
         m.update(effort_metrics("slave", slave["u_s"], sc.rate_hz))
-        sides = (("master", master, sc.master_drive, "u_m"), ("slave", slave, sc.slave_drive, "u_s"))
-        for side, tr, scaling, u in sides:  # the stations' clocks start together within a cycle or so
-            in_window = (tr["t"] >= start) & (tr["t"] <= end)
+        sides = (("master", master, master_window, sc.master_drive, "u_m"),
+                 ("slave", slave, window, sc.slave_drive, "u_s"))  # fmt: skip
+        for side, tr, in_window, scaling, u in sides:
             m.update(saturation_metrics(side, tr[u][in_window], scaling.max_force_n))
         reason = instability({"x_m": master["x_m"], "x_s": slave["x_s"], "u_s": slave["u_s"], "u_m": master["u_m"]})
         reason = reason or limit_cycle(m, REALTIME_SATURATION_LIMIT_FRACTION)
