@@ -141,7 +141,7 @@ def fuzz_station_rx(role_name: str, n: int, seed: int) -> dict[str, Any]:
     seq = {boots[0]: 0}
     liveliness = fuzzer_session.liveliness()
     token = liveliness.declare_token(wire.alive_key(prefix, peer, boots[0]))  # as a real peer does
-    while not link._peer_boot_alive(boots[0]) and time.monotonic() < deadline:
+    while not link._peer_boot_seen(boots[0]) and time.monotonic() < deadline:
         time.sleep(0.01)
     non_finite = controller_calls = raised = mismatches = 0
     first_error: str | None = None
@@ -154,7 +154,7 @@ def fuzz_station_rx(role_name: str, n: int, seed: int) -> dict[str, Any]:
                 seq[boots[-1]] = 0
                 token.undeclare()
                 token = liveliness.declare_token(wire.alive_key(prefix, peer, boots[-1]))
-                while not link._peer_boot_alive(boots[-1]) and time.monotonic() < deadline + 60.0:
+                while not link._peer_boot_seen(boots[-1]) and time.monotonic() < deadline + 60.0:
                     time.sleep(0.001)
             boot = boots[-1] if rng.random() < 0.97 or len(boots) == 1 else rng.choice(boots[:-1])  # or a replay
             seq[boot] = max(0, seq[boot] + rng.choice([1, 1, 1, 0, -1, 5]))

@@ -15,8 +15,9 @@ its `recent` ones (the last RECENT), from which a `hil.net.steady_lag.SteadyLag`
 of a steady lag (`PeerLink.take_for`).
 
 Two rules keep one stray or corrupted payload from silencing the real sender (bench/fuzz.py found
-both): a link accepts a new boot_id only while the peer's liveliness token for it is present (else
-`unknown_boot`; a random boot_id would retire the real incarnation), and after RESYNC_AFTER
+both): a link accepts a new boot_id only once it has seen the peer's liveliness token for it (else
+`unknown_boot`; a random boot_id would retire the real incarnation; a token gone since still counts, so
+that a polled link takes in what a peer sent just before it stopped), and after RESYNC_AFTER
 payloads of the current incarnation in a row were all `old_seq`, the next one is accepted and
 becomes the sequence's new reference (`seq_resyncs`; a huge seq had raised the bar past the sender).
 
@@ -244,11 +245,12 @@ class PeerLink:
             else (wire.MSG_SLAVE_STATE, wire.MSG_MASTER_STATE)
         )  # fmt: skip
         self._own_type = own_type
-        self.state_inbox = Inbox(peer_type, self._peer_boot_alive)
+        self.state_inbox = Inbox(peer_type, self._peer_boot_seen)
         self.steady_lag = steady_lag
-        self.impedance_inbox = Inbox(wire.MSG_IMPEDANCE, self._peer_boot_alive)
+        self.impedance_inbox = Inbox(wire.MSG_IMPEDANCE, self._peer_boot_seen)
         self.peer_alive = False
         self._peer_tokens: set[str] = set()
+        self._peer_tokens_seen: set[str] = set()  # every token of the peer this link has seen (a few per restart)
         self.peer_appeared = 0  # liveliness token of the peer appeared (events)
         self.peer_lost = 0  # ... and disappeared
         self._state_seq = 0
@@ -285,9 +287,9 @@ class PeerLink:
         self._closers.append(alive_sub.undeclare)
         self._closed = False
 
-    def _peer_boot_alive(self, boot_id: int) -> bool:
-        """The peer's liveliness token for this incarnation is present."""
-        return wire.alive_key(self.peer_prefix, self.peer, boot_id) in self._peer_tokens
+    def _peer_boot_seen(self, boot_id: int) -> bool:
+        """The peer's liveliness token for this incarnation has been seen (it may be gone since)."""
+        return wire.alive_key(self.peer_prefix, self.peer, boot_id) in self._peer_tokens_seen
 
     @property
     def peer_seen(self) -> bool:
@@ -367,6 +369,7 @@ class PeerLink:
         key = str(sample.key_expr)
         if sample.kind == zenoh.SampleKind.PUT:
             self._peer_tokens.add(key)
+            self._peer_tokens_seen.add(key)
         else:
             self._peer_tokens.discard(key)
         alive = bool(self._peer_tokens)

@@ -120,7 +120,7 @@ def test_every_drop_reason_is_counted(pair: Pair) -> None:
     assert wait_for(lambda: raw.matching_status.matching)
     boot = 77
     token = pair.master_session.liveliness().declare_token(wire.alive_key(PREFIX, "master", boot))
-    assert wait_for(lambda: slave._peer_boot_alive(boot))
+    assert wait_for(lambda: slave._peer_boot_seen(boot))
     unknown = wire.encode(master_state(5), boot_id=78, seq=1, send_time_ns=0)  # no token: not an incarnation
     good = wire.encode(master_state(1), boot_id=boot, seq=10, send_time_ns=time.time_ns())
     bad_version = good[:2] + bytes([wire.WIRE_VERSION + 1]) + good[3:]
@@ -349,6 +349,34 @@ def test_a_polled_link_delivers_at_its_polls_only() -> None:
         taken = slave.take_for(21)
         assert taken is not None and taken[0].msg.seq == 21
         assert master.poll() == 0  # a link that is not polled: delivered as they come, nothing to poll
+    finally:
+        probe.undeclare()
+        master.close()
+        slave.close()
+        master_session.close()
+        slave_session.close()
+
+
+def test_a_polled_link_takes_in_what_a_peer_sent_before_it_stopped() -> None:
+    """The master publishes one state and closes (its token goes); the polled slave, polling only after it saw
+    the token go, still accepts that state: its incarnation's token was seen. (A peer that stops at once after
+    a mismatch sends just such a last state.)"""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    slave_session = open_session(listen=[endpoint])
+    master_session = open_session(connect=[endpoint])
+    arrived: list[int] = []
+    probe = slave_session.declare_subscriber(wire.state_key(PREFIX, "master"), lambda s: arrived.append(1))
+    slave = PeerLink(slave_session, "slave", prefix=PREFIX, polled=True)
+    master = PeerLink(master_session, "master", prefix=PREFIX)
+    try:
+        assert wait_for(lambda: slave.peer_alive and master.peer_alive)
+        assert wait_for(lambda: subscribed(master_session, wire.state_key(PREFIX, "master")))
+        master.publish(master_state(1))
+        assert wait_for(lambda: len(arrived) == 1)
+        master.close()
+        assert wait_for(lambda: not slave.peer_alive and slave.peer_lost == 1)
+        assert slave.poll() == 1
+        assert slave.state_inbox.accepted == 1 and slave.state_inbox.dropped["unknown_boot"] == 0
     finally:
         probe.undeclare()
         master.close()
