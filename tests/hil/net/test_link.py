@@ -320,66 +320,70 @@ def test_take_for_reads_the_state_of_the_steady_lag(pair: Pair) -> None:
     assert slave.steady_lag.stats()["older_than_newest_fraction"] == pytest.approx(0.5)
 
 
-def test_a_polled_link_delivers_at_its_polls_only() -> None:
+class PolledPair:
+    """A polled slave link and a master link on loopback, with a plain subscriber of the slave's session that
+    counts the master states reaching it (`arrived`)."""
+
+    def __init__(self) -> None:
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.slave_session = open_session(listen=[endpoint])
+        self.master_session = open_session(connect=[endpoint])
+        self.arrived: list[int] = []
+        self.probe = self.slave_session.declare_subscriber(
+            wire.state_key(PREFIX, "master"), lambda s: self.arrived.append(1)
+        )
+        self.slave = PeerLink(self.slave_session, "slave", prefix=PREFIX, polled=True)
+        self.master = PeerLink(self.master_session, "master", prefix=PREFIX)
+        assert wait_for(lambda: self.slave.peer_alive and self.master.peer_alive)
+        assert wait_for(lambda: subscribed(self.master_session, wire.state_key(PREFIX, "master")))
+
+    def close(self) -> None:
+        self.probe.undeclare()
+        self.master.close()
+        self.slave.close()
+        self.master_session.close()
+        self.slave_session.close()
+
+
+@pytest.fixture
+def polled() -> Iterator[PolledPair]:
+    p = PolledPair()
+    try:
+        yield p
+    finally:
+        p.close()
+
+
+def test_a_polled_link_delivers_at_its_polls_only(polled: PolledPair) -> None:
     """A polled slave link: states that reached its session (a plain subscriber of the same session counts them)
     stay out of the inbox until poll(), which hands them over in order, stamped at the poll; take_for polls."""
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    slave_session = open_session(listen=[endpoint])
-    master_session = open_session(connect=[endpoint])
-    arrived: list[int] = []
-    probe = slave_session.declare_subscriber(wire.state_key(PREFIX, "master"), lambda s: arrived.append(1))
-    slave = PeerLink(slave_session, "slave", prefix=PREFIX, polled=True)
-    master = PeerLink(master_session, "master", prefix=PREFIX)
-    try:
-        assert wait_for(lambda: slave.peer_alive and master.peer_alive)
-        assert wait_for(lambda: subscribed(master_session, wire.state_key(PREFIX, "master")))
-        for k in range(1, 21):
-            master.publish(master_state(k))
-            assert wait_for(lambda k=k: master.counters()["sent"] == k)  # paced, as above
-        assert wait_for(lambda: len(arrived) == 20)
-        assert slave.state_inbox.accepted == 0 and slave.state_inbox.newest is None
-        before_ns = time.time_ns()
-        assert slave.poll() == 20 and slave.poll() == 0
-        assert slave.state_inbox.accepted == 20 and slave.state_inbox.dropped_total == 0
-        newest = slave.state_inbox.newest
-        assert newest is not None and newest.msg.seq == 20 and newest.recv_time_ns >= before_ns
-        assert [r.msg.seq for r in slave.state_inbox.recent] == list(range(5, 21))  # in order, the last RECENT
-        master.publish(master_state(21))
-        assert wait_for(lambda: len(arrived) == 21)
-        taken = slave.take_for(21)
-        assert taken is not None and taken[0].msg.seq == 21
-        assert master.poll() == 0  # a link that is not polled: delivered as they come, nothing to poll
-    finally:
-        probe.undeclare()
-        master.close()
-        slave.close()
-        master_session.close()
-        slave_session.close()
+    slave, master, arrived = polled.slave, polled.master, polled.arrived
+    for k in range(1, 21):
+        master.publish(master_state(k))
+        assert wait_for(lambda k=k: master.counters()["sent"] == k)  # paced, as above
+    assert wait_for(lambda: len(arrived) == 20)
+    assert slave.state_inbox.accepted == 0 and slave.state_inbox.newest is None
+    before_ns = time.time_ns()
+    assert slave.poll() == 20 and slave.poll() == 0
+    assert slave.state_inbox.accepted == 20 and slave.state_inbox.dropped_total == 0
+    newest = slave.state_inbox.newest
+    assert newest is not None and newest.msg.seq == 20 and newest.recv_time_ns >= before_ns
+    assert [r.msg.seq for r in slave.state_inbox.recent] == list(range(5, 21))  # in order, the last RECENT
+    master.publish(master_state(21))
+    assert wait_for(lambda: len(arrived) == 21)
+    taken = slave.take_for(21)
+    assert taken is not None and taken[0].msg.seq == 21
+    assert master.poll() == 0  # a link that is not polled: delivered as they come, nothing to poll
 
 
-def test_a_polled_link_takes_in_what_a_peer_sent_before_it_stopped() -> None:
+def test_a_polled_link_takes_in_what_a_peer_sent_before_it_stopped(polled: PolledPair) -> None:
     """The master publishes one state and closes (its token goes); the polled slave, polling only after it saw
     the token go, still accepts that state: its incarnation's token was seen. (A peer that stops at once after
     a mismatch sends just such a last state.)"""
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    slave_session = open_session(listen=[endpoint])
-    master_session = open_session(connect=[endpoint])
-    arrived: list[int] = []
-    probe = slave_session.declare_subscriber(wire.state_key(PREFIX, "master"), lambda s: arrived.append(1))
-    slave = PeerLink(slave_session, "slave", prefix=PREFIX, polled=True)
-    master = PeerLink(master_session, "master", prefix=PREFIX)
-    try:
-        assert wait_for(lambda: slave.peer_alive and master.peer_alive)
-        assert wait_for(lambda: subscribed(master_session, wire.state_key(PREFIX, "master")))
-        master.publish(master_state(1))
-        assert wait_for(lambda: len(arrived) == 1)
-        master.close()
-        assert wait_for(lambda: not slave.peer_alive and slave.peer_lost == 1)
-        assert slave.poll() == 1
-        assert slave.state_inbox.accepted == 1 and slave.state_inbox.dropped["unknown_boot"] == 0
-    finally:
-        probe.undeclare()
-        master.close()
-        slave.close()
-        master_session.close()
-        slave_session.close()
+    slave, master = polled.slave, polled.master
+    master.publish(master_state(1))
+    assert wait_for(lambda: len(polled.arrived) == 1)
+    master.close()
+    assert wait_for(lambda: not slave.peer_alive and slave.peer_lost == 1)
+    assert slave.poll() == 1
+    assert slave.state_inbox.accepted == 1 and slave.state_inbox.dropped["unknown_boot"] == 0
