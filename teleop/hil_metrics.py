@@ -43,7 +43,6 @@ from hil.analysis.metrics import (
 from hil.analysis.passivity import aligned_ports, channel_energy, passivity_metrics
 from hil.analysis.unknown_environment import unknown_environment_metrics
 from hil.record.trace import read_trace_closed
-from teleop.plots import run_figures
 from teleop.recording import write_recording
 from teleop.scenario import Scenario
 
@@ -280,6 +279,8 @@ def hil_figures(run_dir: Path, sc: Scenario, plots: bool = True) -> None:
     write_recording(run_dir / "recording.rrd", run_dir.name, series)
     if not plots:
         return
+    from teleop.plots import run_figures  # matplotlib (half a second): only for the figures
+
     combined = {
         "t": t,
         "x_m": np.interp(t, tm, master["x_m"], left=np.nan, right=np.nan),

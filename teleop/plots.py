@@ -5,10 +5,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import numpy as np
+from matplotlib.cm import ScalarMappable
+from matplotlib.colors import LogNorm, Normalize
+from matplotlib.figure import Figure
+from matplotlib.patches import Rectangle
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+# Figures are made with matplotlib's object API and saved through its Agg canvas: pyplot, its backend
+# selection and its figure manager are never imported (a fifth of matplotlib's import time).
 
 
 def run_figures(trace: dict[str, np.ndarray], out_dir: Path, title: str) -> list[Path]:
@@ -17,7 +21,8 @@ def run_figures(trace: dict[str, np.ndarray], out_dir: Path, title: str) -> list
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = []
 
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig = Figure(figsize=(9, 6))
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
     ax1.plot(t, trace["x_m"], label="$x_m$ master")
     ax1.plot(t, trace["x_s"], "--", label="$x_s$ slave")
     ax1.set_ylabel("position (m)")
@@ -41,7 +46,8 @@ def _two_panels(
     t: np.ndarray, trace: dict[str, np.ndarray], top: tuple[str, str], bottom: tuple[str, str], title: str, path: Path
 ) -> Path:
     """One column over another against time: (column, y label) each."""
-    fig, axes = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    fig = Figure(figsize=(9, 6))
+    axes = fig.subplots(2, 1, sharex=True)
     for ax, (column, label) in zip(axes, (top, bottom), strict=True):
         ax.plot(t, trace[column])
         ax.set_ylabel(label)
@@ -50,10 +56,9 @@ def _two_panels(
     return _save(fig, path)
 
 
-def _save(fig: plt.Figure, path: Path) -> Path:
+def _save(fig: Figure, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
-    plt.close(fig)
     return path
 
 
@@ -71,7 +76,8 @@ def errors_vs_delay(rows: list[dict], group_names: list[str], out_dir: Path, tit
         groups.setdefault(tuple(row.get(n) for n in group_names), []).append(row)
     paths = []
     for key, label, filename in SWEEP_FIGURES:
-        fig, ax = plt.subplots(figsize=(8, 5))
+        fig = Figure(figsize=(8, 5))
+        ax = fig.subplots()
         values_all: list[float] = []
         for values, members in groups.items():
             ok = sorted((r["delay_ms"], r[key]) for r in members if r.get("status") == "ok" and r.get(key) is not None)
@@ -123,15 +129,16 @@ def stability_map(
     values = [r[metric] for r in rows if r.get("status") == "ok" and isinstance(r.get(metric), int | float)]
     finite = [v for v in values if np.isfinite(v)]
     log = bool(finite) and min(finite) > 0 and max(finite) > 10 * min(finite)
-    norm = matplotlib.colors.LogNorm(min(finite), max(finite)) if log else (
-        matplotlib.colors.Normalize(min(finite), max(finite) if max(finite) > min(finite) else min(finite) + 1)
-        if finite else matplotlib.colors.Normalize(0, 1)
+    norm = LogNorm(min(finite), max(finite)) if log else (
+        Normalize(min(finite), max(finite) if max(finite) > min(finite) else min(finite) + 1)
+        if finite else Normalize(0, 1)
     )  # fmt: skip
-    cmap = plt.get_cmap("viridis")
+    cmap = matplotlib.colormaps["viridis"]
     cols = 2 if len(panels) == 4 else min(3, len(panels))
     nrows = -(-len(panels) // cols)
     panel_w, panel_h = max(3.6, 0.9 * len(xs) + 1.4), max(3.0, 0.6 * len(ys) + 1.6)
-    fig, axes = plt.subplots(nrows, cols, figsize=(panel_w * cols + 1.5, panel_h * nrows + 0.6), squeeze=False)
+    fig = Figure(figsize=(panel_w * cols + 1.5, panel_h * nrows + 0.6))
+    axes = fig.subplots(nrows, cols, squeeze=False)
     for ax, panel in zip(axes.flat, panels, strict=False):
         members = {(r.get(x), r.get(y)): r for r in rows if key(r, facets) == panel}
         for i, xv in enumerate(xs):
@@ -140,14 +147,14 @@ def stability_map(
                 status = r.get("status") if r else None
                 v = r.get(metric) if r else None
                 if status == "ok" and isinstance(v, int | float) and np.isfinite(v):
-                    ax.add_patch(plt.Rectangle((i - 0.5, j - 0.5), 1, 1, color=cmap(norm(v))))
+                    ax.add_patch(Rectangle((i - 0.5, j - 0.5), 1, 1, color=cmap(norm(v))))
                     ax.text(i, j, f"{v:.2g}", ha="center", va="center", fontsize=7,
                             color="white" if norm(v) < 0.6 else "black")  # fmt: skip
                 elif status == "unstable":
-                    ax.add_patch(plt.Rectangle((i - 0.5, j - 0.5), 1, 1, color="#f4cccc"))
+                    ax.add_patch(Rectangle((i - 0.5, j - 0.5), 1, 1, color="#f4cccc"))
                     ax.plot(i, j, "x", color="#c00000", markersize=12, mew=2)
                 else:
-                    ax.add_patch(plt.Rectangle((i - 0.5, j - 0.5), 1, 1, color="#dddddd"))
+                    ax.add_patch(Rectangle((i - 0.5, j - 0.5), 1, 1, color="#dddddd"))
         ax.set_xlim(-0.5, len(xs) - 0.5)
         ax.set_ylim(-0.5, len(ys) - 0.5)
         ax.set_xticks(range(len(xs)), [_label(v) for v in xs])
@@ -159,11 +166,10 @@ def stability_map(
                      fontsize=9)  # fmt: skip
     for ax in list(axes.flat)[len(panels):]:
         ax.axis("off")
-    fig.colorbar(matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap), ax=axes, label=f"{metric} (stable cells)",
+    fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=axes, label=f"{metric} (stable cells)",
                  shrink=0.8)  # fmt: skip
     fig.suptitle(f"Stability map: red X unstable, grey not run - {title}", y=1.0 + 0.35 / (panel_h * nrows))
     fig.savefig(out_dir / "stability_map.png", dpi=100, bbox_inches="tight")
-    plt.close(fig)
     return out_dir / "stability_map.png"
 
 
@@ -188,8 +194,9 @@ def draws_spread(rows: list[dict], group_names: list[str], out_dir: Path, title:
     for r in rows:
         groups.setdefault(tuple(r.get(n) for n in group_names), []).append(r)
     width = 0.8 / max(1, len(groups))
-    fig, axes = plt.subplots(2, 1, figsize=(max(8.0, 1.2 * len(delays) * max(1, len(groups)) + 2), 7), sharex=True)
-    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig = Figure(figsize=(max(8.0, 1.2 * len(delays) * max(1, len(groups)) + 2), 7))
+    axes = fig.subplots(2, 1, sharex=True)
+    colours = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
     for ax, (key, label, _) in zip(axes, SWEEP_FIGURES, strict=True):
         values_all: list[float] = []
         for g, (values, members) in enumerate(groups.items()):

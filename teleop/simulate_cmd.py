@@ -95,10 +95,9 @@ def check_offline_length(sc: Scenario) -> None:
 
 def write_run(result: SimulationResult, out_dir: Path, plots: bool = True) -> None:
     """Trace (Arrow stream), metrics.json, scenario.json, the Rerun recording and the figures."""
-    # pyarrow, rerun, matplotlib: imported here, not for the parser (`teleop simulate --help` answers at once)
+    # pyarrow, rerun: imported here, not for the parser (`teleop simulate --help` answers at once)
     from hil.record.trace import TraceWriter
     from teleop.engine import TRACE_COLUMNS
-    from teleop.plots import run_figures
     from teleop.recording import write_simulation_recording
 
     with TraceWriter(out_dir / "trace.arrows", TRACE_COLUMNS) as w:
@@ -107,6 +106,8 @@ def write_run(result: SimulationResult, out_dir: Path, plots: bool = True) -> No
     write_json(out_dir / "metrics.json", result.metrics)
     (out_dir / "scenario.json").write_text(json.dumps(result.scenario.record(), indent=2) + "\n")
     if plots:
+        from teleop.plots import run_figures  # matplotlib (half a second): only for the figures
+
         sc = result.scenario
         timing = "paper timing" if sc.paper else f"{1 / sc.control_period_s:g} Hz"
         title = f"{sc.controller}, T = {sc.delay_ms:g} ms, {timing}"

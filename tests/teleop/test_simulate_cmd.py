@@ -44,6 +44,18 @@ def test_figures_plot_the_trace(tmp_path, monkeypatch):
     assert_run_figures(figures, read_trace(out / "trace.arrows"))
 
 
+def test_no_plots_does_not_need_matplotlib(tmp_path, monkeypatch):
+    """--no-plots writes no figure and never imports matplotlib (here it cannot be imported)."""
+    from teleop.cli import main
+
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # `import matplotlib` raises ImportError
+    monkeypatch.delitem(sys.modules, "teleop.plots", raising=False)
+    out = tmp_path / "run"
+    assert main(["simulate", "--duration", "1.5", "--out", str(out), "--no-plots"]) == 0
+    assert (out / "metrics.json").is_file() and (out / "trace.arrows").is_file()
+    assert not list(out.glob("*.png"))
+
+
 def test_config_file_and_flags(tmp_path):
     cfg = tmp_path / "c.toml"
     cfg.write_text("delay_ms = 50\nrate_hz = 500\n[controllers.paper.slave.reaching]\nepsilon = 0.3\n")

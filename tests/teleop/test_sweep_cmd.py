@@ -248,8 +248,14 @@ def test_two_swept_parameters_give_a_stability_map(tmp_path, monkeypatch):
     rows = json.loads((out / "results.json").read_text())["rows"]
     # the map made again here from the results file, kept open: a cell per case at (rate_hz, epsilon) with its
     # position error written in, one panel (one delay); the sweep's PNG is this figure pixel for pixel
-    kept: list = []  # the map's figure, kept open (it saves and closes it itself)
-    monkeypatch.setattr(plots.plt, "close", kept.append)
+    kept: list = []  # the map's figure, kept by the class it is made of
+
+    class KeptFigure(plots.Figure):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            kept.append(self)
+
+    monkeypatch.setattr(plots, "Figure", KeptFigure)
     (tmp_path / "again").mkdir()
     plots.stability_map(rows, "rate_hz", EPS, ["delay_ms"], tmp_path / "again", "sim, 1.5 s per case")
     (ax,) = [a for a in kept[0].axes if a.patches]
