@@ -2,8 +2,8 @@
 
 Precedence: built-in defaults < `--config FILE` (TOML, every field of `teleop.scenario.Scenario`) <
 the command-line flags given. `--paper` selects the paper's setup: idealised timing (fine step,
-exact sensors, no actuation delay, so the discrete laws predict nothing) and the fast terminal reaching
-laws of eqs. (25) and (26).
+exact sensors, no actuation delay, so the discrete laws predict nothing), the fast terminal reaching
+laws of eqs. (25) and (26) with the paper's gains, and the discrete layers tuned for that timing.
 """
 
 from __future__ import annotations
@@ -24,8 +24,14 @@ if TYPE_CHECKING:
 
 PAPER_PRESET = {
     "paper": True, "controllers.paper.master.reaching.fast": True, "controllers.paper.slave.reaching.fast": True,
+    # the force acts at once: nothing in flight to predict
     "controllers.paper.master.discrete.delay_periods": 0, "controllers.paper.slave.discrete.delay_periods": 0,
-}  # fmt: skip  # the force acts at once: nothing in flight to predict
+    # the discrete layers for this timing (docs/controllers.md, "The paper's timing"): a slower master
+    # contraction, whose smoother f_h the slave follows with a thinner velocity layer and a longer lead
+    "controllers.paper.master.discrete.margin": 0.25,
+    "controllers.paper.slave.discrete.velocity_gain": 0.01,
+    "controllers.paper.slave.discrete.acceleration_lead": 0.7,
+}  # fmt: skip
 MAX_OFFLINE_PERIODS = 2_000_000  # the engine keeps about 1 KB per control period: 2 GB
 
 

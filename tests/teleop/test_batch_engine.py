@@ -11,6 +11,7 @@ import sys
 
 import pytest
 
+from hil.config import with_overrides
 from hil.control import batched, registry
 from hil.control.builtin import PaperParams
 from hil.control.params import SchemeParams
@@ -20,15 +21,15 @@ from teleop import batch_engine
 from teleop.batch_engine import lockstep, plan, scalar_reason, simulate_many
 from teleop.engine import simulate
 from teleop.scenario import Scenario
+from teleop.simulate_cmd import PAPER_PRESET
 from teleop.sweep_results import flatten
 
 REL = 1e-9
 # the paper's two forms of its laws: sampled (the default) and discrete
 SAMPLED = SchemeParams.from_table({"paper": {"master": {"law": "sampled"}, "slave": {"law": "sampled"}}}, "controllers")
 DISCRETE = SchemeParams.from_table({"paper": {"master": {"law": "discrete"}, "slave": {"law": "discrete"}}}, "c")
-# the discrete laws as `--paper` sets them (teleop.simulate_cmd.PAPER_PRESET): fast reaching, nothing in flight
-PRESET_SIDE = {"law": "discrete", "reaching": {"fast": True}, "discrete": {"delay_periods": 0}}
-DISCRETE_PRESET = SchemeParams.from_table({"paper": {"master": PRESET_SIDE, "slave": PRESET_SIDE}}, "controllers")
+# the discrete laws as `--paper` sets them: fast reaching, nothing in flight, the layers for that timing
+DISCRETE_PRESET = with_overrides(Scenario(), PAPER_PRESET).controllers
 
 
 def assert_same_metrics(batch: dict, scalar: dict, what: str) -> None:

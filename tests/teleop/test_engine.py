@@ -6,17 +6,35 @@ import numpy as np
 import pytest
 
 from hil.config import with_overrides
+from hil.plant.operator import make_profile
 from teleop.engine import simulate
 from teleop.scenario import Scenario
 from teleop.simulate_cmd import PAPER_PRESET
 
 
+def first_sample_floor_n(sc: Scenario, t: np.ndarray) -> float:
+    """The rms e_f (N) of the first sample after each edge of the operator's force alone, over the metric
+    window: at an edge of f* the handle's sensor jumps by df* M_d / (M_d + M_h) before any torque acts on
+    either side, and the slave reads that f_h T later against an f_e its last torque has already set."""
+    d = int(round(sc.delay_ms * 1e-3 / sc.control_period_s))
+    f_star = np.array([make_profile(sc.operator).force_n(x) for x in t])
+    jump = np.zeros_like(t)
+    jump[d + 1:] = np.diff(f_star)[: t.size - d - 1] * sc.master_device.mass_kg / (
+        sc.master_device.mass_kg + sc.hand.mass_kg)  # fmt: skip
+    window = t >= sc.delay_ms * 1e-3 + sc.warmup_s
+    return float(np.sqrt(np.mean(jump[window] ** 2)))
+
+
 @pytest.mark.parametrize("delay_ms", [200.0, 1000.0])
-def test_paper_timing_reproduces_the_paper(delay_ms):
-    m = simulate(with_overrides(Scenario(delay_ms=delay_ms), PAPER_PRESET)).metrics
+def test_paper_timing_meets_the_targets_above_the_first_sample_floor(delay_ms):
+    sc = with_overrides(Scenario(delay_ms=delay_ms), PAPER_PRESET)
+    r = simulate(sc)
+    m = r.metrics
     assert m["stable"] and m["timing"] == "paper"
-    assert m["position_error_rms_m"] <= 1e-4
-    assert m["force_error_rms_n"] <= 0.02
+    # issue targets for the paper's timing (docs/controllers.md: 0.018 mm, 0.0068-0.0069 N)
+    assert m["position_error_rms_m"] <= 0.07e-3
+    floor = first_sample_floor_n(sc, r.trace["t"])
+    assert 0.004 < floor < m["force_error_rms_n"] <= 0.008, floor
 
 
 @pytest.fixture(scope="module")
@@ -107,9 +125,9 @@ def test_sampled_fast_reaching_with_thin_boundary_layers_chatters(nominal):
 
 
 def test_divergence_is_reported_not_raised():
-    """Unsaturated idealised timing at a 10 ms step with the fast reaching law diverges: stable is false."""
-    sc = with_overrides(Scenario(duration_s=6.0, paper_step_s=1e-2), PAPER_PRESET)
+    """Unsaturated idealised timing at a 20 ms step with the fast reaching law diverges: stable is false."""
+    sc = with_overrides(Scenario(duration_s=6.0, paper_step_s=2e-2), PAPER_PRESET)
     result = simulate(sc)
     assert result.metrics["stable"] is False
     assert "diverged" in result.metrics["unstable_reason"]
-    assert result.trace["t"].size < 600
+    assert result.trace["t"].size < 300
