@@ -194,7 +194,7 @@ def run(args: argparse.Namespace) -> int:
     check_measurable(sc)
     if sc.paper:
         raise UsageError("--paper is the offline engine's idealised timing; the demo runs in real time")
-    # numpy, pyarrow, matplotlib, rerun: imported here, not for the parser (`teleop demo --help` answers at once)
+    # numpy, pyarrow, rerun (matplotlib for figures): here, not for the parser (`teleop demo --help` answers at once)
     from teleop.hil_metrics import STATION_FILES, hil_figures, hil_metrics
 
     tls_dir = None if args.tls_dir is None else check_tls_dir(args.tls_dir)

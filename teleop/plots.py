@@ -5,14 +5,16 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
-import numpy as np
-from matplotlib.cm import ScalarMappable
-from matplotlib.colors import LogNorm, Normalize
-from matplotlib.figure import Figure
-from matplotlib.patches import Rectangle
 
-# Figures are made with matplotlib's object API and saved through its Agg canvas: pyplot, its backend
-# selection and its figure manager are never imported (a fifth of matplotlib's import time).
+matplotlib.use("Agg")  # files only: nothing (boxplot's rcParams look-up included) may pick a GUI backend
+import numpy as np  # noqa: E402
+from matplotlib.cm import ScalarMappable  # noqa: E402
+from matplotlib.colors import LogNorm, Normalize  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
+
+# Figures are made with matplotlib's object API and saved through the Agg canvas, without pyplot's figure
+# manager: nothing to close after a save.
 
 
 def run_figures(trace: dict[str, np.ndarray], out_dir: Path, title: str) -> list[Path]:

@@ -100,7 +100,7 @@ def run_report(run_dir: Path, plots: bool = True) -> Path:
 
 def measure_killed_run(run_dir: Path) -> None:
     """metrics.json of a real-time run whose launcher was killed, from what the stations recorded."""
-    # here, not at module level: the metrics' modules import numpy, pyarrow, matplotlib and rerun; --help needs none
+    # here, not at module level: the metrics' modules import numpy, pyarrow and rerun; --help needs none
     from teleop.hil_metrics import hil_metrics
 
     if being_written(run_dir):
@@ -182,7 +182,7 @@ def _scenario(args: argparse.Namespace, dirs: list[Path]) -> Scenario:
 def two_host_report(args: argparse.Namespace) -> tuple[Path, dict[str, Any]]:
     """One run directory of two stations' directories (their clocks aligned by the round trips); returns
     report.md's path and the metrics."""
-    # here, not at module level: the traces (pyarrow, numpy) and the metrics (matplotlib, rerun); --help needs none
+    # here, not at module level: the traces (pyarrow, numpy) and the metrics (rerun); --help needs none
     from hil.record.trace import read_trace_closed
     from teleop.clock_offset import estimate, to_master_clock, write_trace
     from teleop.hil_metrics import STATION_FILES, hil_metrics

@@ -1,9 +1,10 @@
 """`teleop simulate`: run the offline engine once and write a run directory.
 
-Precedence: built-in defaults < `--config FILE` (TOML, every field of `teleop.scenario.Scenario`) <
-the command-line flags given. `--paper` selects the paper's setup: idealised timing (fine step,
-exact sensors, no actuation delay, so the discrete laws predict nothing), the fast terminal reaching
-laws of eqs. (25) and (26) with the paper's gains, and the discrete layers tuned for that timing.
+Precedence: built-in defaults < `--paper`'s settings < `--config FILE` (TOML, every field of
+`teleop.scenario.Scenario`) < the other command-line flags given. `--paper` selects the paper's setup:
+idealised timing (fine step, exact sensors, no actuation delay, so the discrete laws predict nothing), the
+fast terminal reaching laws of eqs. (25) and (26) with the paper's gains, and the discrete layers tuned for
+that timing; a config file may set any of those but the timing itself.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+import tomllib
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -27,7 +29,7 @@ PAPER_PRESET = {
     # the force acts at once: nothing in flight to predict
     "controllers.paper.master.discrete.delay_periods": 0, "controllers.paper.slave.discrete.delay_periods": 0,
     # the discrete layers for this timing (docs/controllers.md, "The paper's timing"): a slower master
-    # contraction, whose smoother f_h the slave follows with a thinner velocity layer and a longer lead
+    # contraction, whose smoother f_h the slave follows with a thicker velocity layer and a longer lead
     "controllers.paper.master.discrete.margin": 0.25,
     "controllers.paper.slave.discrete.velocity_gain": 0.01,
     "controllers.paper.slave.discrete.acceleration_lead": 0.7,
@@ -53,17 +55,22 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=seed, help="seed of every random draw (0)")
     p.add_argument("--controller", type=scheme_name, metavar="NAME",
                    help="bilateral scheme of both stations (paper; `teleop controllers` lists them)")  # fmt: skip
-    p.add_argument("--paper", action="store_true", help="the paper's idealised timing and fast reaching laws")
+    p.add_argument("--paper", action="store_true",
+                   help="the paper's idealised timing, fast reaching laws and the discrete layers for it")
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
-    """Defaults, then the config file, then the flags; raises UsageError for a bad config."""
+    """Defaults, then `--paper`'s settings, then the config file, then the other flags; raises UsageError for
+    a bad config."""
     try:
         sc = load_toml(Scenario, args.config) if args.config else Scenario()
     except ConfigError as exc:
         raise UsageError(f"--config: {exc}") from None
     try:
-        overrides: dict[str, Any] = dict(PAPER_PRESET) if args.paper else {}
+        overrides: dict[str, Any] = {}
+        if args.paper:
+            configured = _dotted_keys(args.config) if args.config else set()
+            overrides = {k: v for k, v in PAPER_PRESET.items() if k == "paper" or k not in configured}
         for flag, key in (
             ("delay_ms", "delay_ms"),
             ("duration", "duration_s"),
@@ -78,6 +85,23 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
         return with_overrides(sc, overrides) if overrides else sc
     except ConfigError as exc:
         raise UsageError(str(exc)) from None
+
+
+def _dotted_keys(path: str) -> set[str]:
+    """The dotted keys of the leaves a TOML file sets (read once already by `load_toml`, so it parses)."""
+    with open(path, "rb") as fh:
+        data = tomllib.load(fh)
+    keys: set[str] = set()
+
+    def walk(node: dict[str, Any], prefix: str) -> None:
+        for key, value in node.items():
+            if isinstance(value, dict):
+                walk(value, f"{prefix}{key}.")
+            else:
+                keys.add(f"{prefix}{key}")
+
+    walk(data, "")
+    return keys
 
 
 def check_measurable(sc: Scenario) -> None:

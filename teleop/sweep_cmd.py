@@ -71,7 +71,8 @@ def register(sub: Any) -> None:
     p.add_argument("--seed", type=seed, help="seed of every random draw (0)")
     p.add_argument("--settle", type=non_negative_float, metavar="S",
                    help="excluded from the metrics after the first delayed data (scenario warmup_s, 1)")  # fmt: skip
-    p.add_argument("--paper", action="store_true", help="sim: the paper's idealised timing and fast reaching laws")
+    p.add_argument("--paper", action="store_true",
+                   help="sim: the paper's idealised timing, fast reaching laws and the discrete layers tuned for it")
     p.add_argument("--out", metavar="DIR", help="sweep directory (default: a new one under runs/)")
     p.add_argument("--resume", metavar="DIR", help="continue the sweep in DIR, or the partial one a killed sweep "
                    "left in DIR.tmp-*: run only the cases not done")  # fmt: skip

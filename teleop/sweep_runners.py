@@ -62,7 +62,7 @@ def sim_case(case: Case, case_dir: Path, keep_traces: bool = False) -> Outcome:
         result = simulate(case.scenario)
     except Exception as exc:  # a crash of the engine is this case's result, not the sweep's end
         return None, f"{type(exc).__name__}: {exc}"
-    from teleop.simulate_cmd import write_run  # Rerun and matplotlib: imported only when needed
+    from teleop.simulate_cmd import write_run  # Rerun: imported only when needed
 
     write_run(result, case_dir, plots=False)
     return result.metrics, None

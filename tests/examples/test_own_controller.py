@@ -312,7 +312,7 @@ def test_sweep_compares_the_scheme_with_paper(env, example, tmp_path, monkeypatc
             e_p, e_f = reference_loop(example.DampedPPParams(), row["delay_ms"], 3.0)
             assert row["position_error_rms_m"] == pytest.approx(e_p, rel=REFERENCE_RTOL)
             assert row["force_error_rms_n"] == pytest.approx(e_f, rel=REFERENCE_RTOL)
-    # the figures made again here from results.json (`teleop report` on a copy: it needs no plugin), kept open:
+    # the figures made again here from results.json (`teleop report` on a copy: it needs no plugin), kept:
     # the results' points; the sweep's PNGs are these figures pixel for pixel
     from teleop.cli import main
     from tests.teleop.figures import SWEEP_PNG_SHAPE, assert_png, assert_same_png, assert_sweep_figures, capture

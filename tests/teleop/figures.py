@@ -20,14 +20,14 @@ RUN_FIGURES = {
 
 
 def capture(monkeypatch: pytest.MonkeyPatch) -> dict[str, Figure]:
-    """Keep every figure teleop.plots saves (by file name), open, for its lines to be checked."""
+    """Keep every figure teleop.plots saves (by file name), for its lines to be checked; plots' own save
+    writes the file."""
     figures: dict[str, Figure] = {}
+    saved = plots._save
 
     def save(fig: Figure, path: Path) -> Path:
-        fig.tight_layout()
-        fig.savefig(path, dpi=100)
         figures[path.name] = fig
-        return path
+        return saved(fig, path)
 
     monkeypatch.setattr(plots, "_save", save)
     return figures

@@ -84,7 +84,7 @@ def test_demo_writes_a_complete_run_directory(tmp_path, monkeypatch):
     assert {"/master/x_m", "/slave/x_s", "/errors/e_p", "/errors/e_f", "/master/u_m", "/slave/u_s"} <= entities
     for png in ("positions_forces.png", "errors.png", "control.png"):
         assert_png_of_a_run_figure(out / png)
-    # what the figures plot: the run's figures made again from its files, kept open
+    # what the figures plot: the run's figures made again from its files, kept
     again = tmp_path / "again"
     shutil.copytree(out, again)
     figures = capture(monkeypatch)

@@ -31,7 +31,8 @@ def test_paper_timing_meets_the_targets_above_the_first_sample_floor(delay_ms):
     r = simulate(sc)
     m = r.metrics
     assert m["stable"] and m["timing"] == "paper"
-    # issue targets for the paper's timing (docs/controllers.md: 0.018 mm, 0.0068-0.0069 N)
+    # the paper timing's targets, 0.07 mm and 0.008 N (docs/controllers.md, "The paper's timing": measured
+    # 0.018 mm and 0.0068-0.0069 N)
     assert m["position_error_rms_m"] <= 0.07e-3
     floor = first_sample_floor_n(sc, r.trace["t"])
     assert 0.004 < floor < m["force_error_rms_n"] <= 0.008, floor

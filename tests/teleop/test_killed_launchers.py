@@ -141,7 +141,7 @@ def test_killed_demo_takes_its_processes_and_leaves_a_run_report_reads(tmp_path,
     assert json.loads((run / "netem_stats.json").read_text())["directions"]["up"]["bytes"] > 0  # netem stopped cleanly
     assert not (run / "metrics.json").exists()
 
-    figures = capture(monkeypatch)  # the report's figures, kept open
+    figures = capture(monkeypatch)  # the report's figures, kept
     assert main(["report", str(run)]) == 0
     out = capsys.readouterr().out
     assert "teleop report: incomplete run: its launcher ended before writing metrics.json (killed)" in out, out

@@ -78,7 +78,7 @@ def test_report_of_a_sweep(tmp_path, monkeypatch):
     rows = json.loads((sweep / "results.json").read_text())["rows"]
     for row in rows:
         assert f"| {row['case_id']} | ok | {row['delay_ms']:g} | {row['rate_hz']:g} |" in report
-    # the figures made again here (on a copy), kept open: the results' points; the console script's PNGs
+    # the figures made again here (on a copy), kept: the results' points; the console script's PNGs
     # are these figures pixel for pixel
     again = tmp_path / "again"
     shutil.copytree(sweep, again)

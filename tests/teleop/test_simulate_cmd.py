@@ -1,5 +1,6 @@
 """`teleop simulate` on the command line: outputs, and one-line errors with exit code 2."""
 
+import argparse
 import json
 import subprocess
 import sys
@@ -35,7 +36,7 @@ def test_writes_trace_metrics_and_figures(tmp_path):
 
 
 def test_figures_plot_the_trace(tmp_path, monkeypatch):
-    """The same command in this process, its figures kept open: each panel plots its trace columns."""
+    """The same command in this process, its figures kept: each panel plots its trace columns."""
     from teleop.cli import main
 
     figures = capture(monkeypatch)
@@ -66,6 +67,21 @@ def test_config_file_and_flags(tmp_path):
     assert m["delay_ms"] == 50 and m["control_rate_hz"] == 500
     written = json.loads((out / "scenario.json").read_text())
     assert written["controllers"]["paper"]["slave"]["reaching"]["epsilon"] == 0.3
+
+
+def test_a_config_file_tunes_what_paper_sets_but_its_timing(tmp_path):
+    """--paper's settings come before the config file's: the file's velocity_gain stays, the preset's other
+    keys apply, and `paper = false` in the file does not undo the flag."""
+    from teleop.simulate_cmd import PAPER_PRESET, scenario_from_args
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("paper = false\n[controllers.paper.slave.discrete]\nvelocity_gain = 0.05\n")
+    flags = dict(delay_ms=None, duration=None, rate=None, warmup=None, seed=None, controller=None)
+    sc = scenario_from_args(argparse.Namespace(config=str(cfg), paper=True, **flags))
+    slave = sc.params.slave.discrete
+    assert sc.paper and slave.velocity_gain == 0.05
+    assert slave.acceleration_lead == PAPER_PRESET["controllers.paper.slave.discrete.acceleration_lead"] != 0.5
+    assert slave.delay_periods == 0 and sc.params.master.discrete.margin == 0.25
 
 
 @pytest.mark.parametrize(

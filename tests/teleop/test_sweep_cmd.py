@@ -86,7 +86,7 @@ def test_grid_of_delays_and_parameters_writes_every_output(tmp_path, monkeypatch
     assert len(md) == 6 and "| 0.3 | false |" in md[-1]
     assert not list(tmp_path.glob("sw.tmp-*")), "the temporary directory is renamed, not left behind"
     # what the figures plot: made again here from the results file (`teleop report`, in this process, on a
-    # copy), kept open: the results' points, and the sweep's PNGs are these figures pixel for pixel
+    # copy), kept: the results' points, and the sweep's PNGs are these figures pixel for pixel
     again = tmp_path / "again"
     shutil.copytree(out, again)
     figures = capture(monkeypatch)
@@ -246,7 +246,7 @@ def test_two_swept_parameters_give_a_stability_map(tmp_path, monkeypatch):
     png = out / "stability_map.png"
     assert_png(png)
     rows = json.loads((out / "results.json").read_text())["rows"]
-    # the map made again here from the results file, kept open: a cell per case at (rate_hz, epsilon) with its
+    # the map made again here from the results file, kept: a cell per case at (rate_hz, epsilon) with its
     # position error written in, one panel (one delay); the sweep's PNG is this figure pixel for pixel
     kept: list = []  # the map's figure, kept by the class it is made of
 

@@ -101,7 +101,7 @@ def test_summary_counts_only_the_draws_that_ran():
 
 @pytest.fixture(scope="module")
 def draws_sweep(tmp_path_factory):
-    """The 3-draw x 2-delay sweep, run once in this process: (directory, figures kept open)."""
+    """The 3-draw x 2-delay sweep, run once in this process: (directory, figures kept)."""
     out = tmp_path_factory.mktemp("draws") / "sw"
     with pytest.MonkeyPatch.context() as mp:
         figures = capture(mp)

@@ -94,7 +94,7 @@ def test_hil_sweep_reports_measured_delays_per_case(tmp_path, monkeypatch, capsy
     assert r.returncode == 0, r.stderr
     report = (case / "report.md").read_text()
     assert "real-time stations" in report and "measured_delay_ms.p50" in report
-    # what the case's figures plot: made again here (`teleop report` on a copy), kept open, against the
+    # what the case's figures plot: made again here (`teleop report` on a copy), kept, against the
     # stations' traces; the console script's PNGs are these figures pixel for pixel
     case_again = tmp_path / "case_again"
     shutil.copytree(case, case_again)

@@ -123,7 +123,7 @@ def test_the_readme_secured_recipe_on_two_hosts_through_netem(two_hosts, tmp_pat
     log = {name: (tmp_path / f"{name}.log").read_text() for name in logs}
     assert codes == {"master": 0, "slave": 0}, log
     one = tmp_path / "one"
-    figures = capture(monkeypatch)  # the report's figures, kept open
+    figures = capture(monkeypatch)  # the report's figures, kept
     assert main(["report", str(run_a), str(run_b), "--config", str(tmp_path / "scenario.toml"), "--out", str(one)]) == 0
     m = json.loads((one / "metrics.json").read_text())
     assert m["stable"], m.get("unstable_reason")
