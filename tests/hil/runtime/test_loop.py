@@ -81,14 +81,20 @@ def test_overruns_skip_missed_deadlines_without_burst() -> None:
 
 
 def test_stop_from_another_thread() -> None:
-    loop = CycleLoop(lambda k, d: None, rate_hz=1000.0)
-    timer = threading.Timer(0.2, loop.stop)
-    timer.start()
-    t0 = time.monotonic()
+    """Another thread stops the loop once it is cycling (run() collects the heap first, which in a big test
+    process takes longer than any fixed wait would allow)."""
+    cycling = threading.Event()
+    loop = CycleLoop(lambda k, d: cycling.set(), rate_hz=1000.0)
+
+    def stop_once_cycling() -> None:
+        cycling.wait(30.0)  # then stop in any case: a loop that never cycled fails the assertion, not hangs
+        loop.stop()
+
+    stopper = threading.Thread(target=stop_once_cycling)
+    stopper.start()
     stats = loop.run()
-    timer.join()
-    assert time.monotonic() - t0 < 5.0
-    assert stats["cycles"] > 0
+    stopper.join()
+    assert cycling.is_set() and stats["cycles"] > 0
 
 
 def test_stop_from_signal_handler() -> None:
