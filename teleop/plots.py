@@ -139,7 +139,7 @@ def stability_map(
     cols = 2 if len(panels) == 4 else min(3, len(panels))
     nrows = -(-len(panels) // cols)
     panel_w, panel_h = max(3.6, 0.9 * len(xs) + 1.4), max(3.0, 0.6 * len(ys) + 1.6)
-    fig = Figure(figsize=(panel_w * cols + 1.5, panel_h * nrows + 0.6))
+    fig = Figure(figsize=(panel_w * cols + 1.5, panel_h * nrows + 0.6), layout="constrained")
     axes = fig.subplots(nrows, cols, squeeze=False)
     for ax, panel in zip(axes.flat, panels, strict=False):
         members = {(r.get(x), r.get(y)): r for r in rows if key(r, facets) == panel}
@@ -170,7 +170,7 @@ def stability_map(
         ax.axis("off")
     fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=axes, label=f"{metric} (stable cells)",
                  shrink=0.8)  # fmt: skip
-    fig.suptitle(f"Stability map: red X unstable, grey not run - {title}", y=1.0 + 0.35 / (panel_h * nrows))
+    fig.suptitle(f"Stability map: red X unstable, grey not run - {title}")
     fig.savefig(out_dir / "stability_map.png", dpi=100, bbox_inches="tight")
     return out_dir / "stability_map.png"
 
