@@ -20,6 +20,7 @@ from hil.cli_errors import UsageError, delay_ms, non_negative_float, positive_fl
 from hil.config import ConfigError, load_toml, with_overrides
 from teleop.rundir import new_run_dir, summary_table, write_json
 from teleop.scenario import Scenario
+from teleop.sweep_results import flatten
 
 if TYPE_CHECKING:
     from teleop.engine import SimulationResult
@@ -90,18 +91,7 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 def _dotted_keys(path: str) -> set[str]:
     """The dotted keys of the leaves a TOML file sets (read once already by `load_toml`, so it parses)."""
     with open(path, "rb") as fh:
-        data = tomllib.load(fh)
-    keys: set[str] = set()
-
-    def walk(node: dict[str, Any], prefix: str) -> None:
-        for key, value in node.items():
-            if isinstance(value, dict):
-                walk(value, f"{prefix}{key}.")
-            else:
-                keys.add(f"{prefix}{key}")
-
-    walk(data, "")
-    return keys
+        return set(flatten(tomllib.load(fh)))
 
 
 def check_measurable(sc: Scenario) -> None:
