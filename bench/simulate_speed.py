@@ -52,15 +52,15 @@ def in_process(duration_s: float, repeat: int) -> dict:
 
 
 def whole_process(tree: Path, duration_s: float, repeat: int, extra: list[str]) -> dict:
-    """Wall time (s, best of repeat) of `teleop simulate` run as a user runs it, from tree's venv (with tree
-    first on the path: a checkout that shares another's venv runs its own code)."""
+    """Wall time (s, best of repeat) of `teleop simulate` run as a user runs it, from tree's venv; `-m` from
+    tree puts tree first on the path, so a checkout that shares another's venv runs its own code."""
     walls = []
     for _ in range(repeat):
         with tempfile.TemporaryDirectory() as tmp:
             cmd = [str(tree / ".venv" / "bin" / "python"), "-m", "teleop", "simulate", "--duration", str(duration_s),
                    "--out", str(Path(tmp) / "run"), *extra]  # fmt: skip
             t0 = time.perf_counter()
-            subprocess.run(cmd, cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)}, check=True, capture_output=True)
+            subprocess.run(cmd, cwd=tree, check=True, capture_output=True)
             walls.append(time.perf_counter() - t0)
     return {"wall_s_best": round(min(walls), 3), "speedup_vs_real_time": round(duration_s / min(walls), 1)}
 
