@@ -68,7 +68,7 @@ def register(sub: Any) -> None:
                    "needs CAP_SYS_NICE, else normal scheduling and a note in their logs)")  # fmt: skip
     p.add_argument("--steady-lag-quantile", type=quantile, default=STEADY_LAG_QUANTILE, metavar="Q",
                    help=f"the stations read the peer's state of a steady lag, the Q quantile of the lags its newest "
-                   f"state came at ({STEADY_LAG_QUANTILE:g}; 0: the newest, as it comes)")  # fmt: skip
+                   f"state came at plus a period ({STEADY_LAG_QUANTILE:g}; 0: the newest, as it comes)")  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(run=run)
 

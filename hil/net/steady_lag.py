@@ -7,11 +7,15 @@ periods then find the state of the period before, which the offline engine's del
 
 `SteadyLag` instead reads, in period k, the state the peer sent in its period k - L. L (in periods) is
 fixed once, as the `quantile` of the lags at which the newest state stood over the first `window` periods
-(by default those of the first second; the newest state is read until then); it stays fixed, so that the
-delay the law sees is constant, as it is in the offline engine (a lag re-estimated as it goes moved
-between two values and made the delay vary). With the 0.95 quantile the state is there in about 95 % of
-the periods, at the cost of the one or two periods by which L exceeds the newest state's usual lag; a
-state later than that is read late, as without the reader. The peer's period is taken from the state's
+(by default those of the first second; the newest state is read until then) plus `margin` periods; it
+stays fixed, so that the delay the law sees is constant, as it is in the offline engine (a lag
+re-estimated as it goes moved between two values and made the delay vary). The margin is for the
+arrivals' phase: the peer publishes at the end of its cycle's work, which drifts by tens of microseconds
+within a run, so arrivals that sat just inside a period in the first second can fall just past it later,
+and without the margin a growing share of them was read a period late (up to a third at T = 1 s). With
+the 0.95 quantile and a margin of one period the state is there in nearly every period, at the cost of
+the one or two periods by which L exceeds the newest state's usual lag; a state later than that is read
+late, as without the reader. The peer's period is taken from the state's
 time (its t_s, k_peer periods of the same length): no common clock is needed. A new peer incarnation
 (another boot_id) starts over. quantile 0 reads the newest state, as it comes.
 """
@@ -24,13 +28,17 @@ from typing import Any
 from hil.net.link import Received
 
 STEADY_LAG_QUANTILE = 0.95  # the stations' default
+STEADY_LAG_MARGIN = 1  # periods added to the quantile's lag
 
 
 class SteadyLag:
     """The peer's states read at a steady lag: see the module docstring. period_s (s): both stations' control
-    period; quantile in [0, 1); window: the periods whose lags fix L (None: those of the first second)."""
+    period; quantile in [0, 1); window: the periods whose lags fix L (None: those of the first second); margin:
+    periods added to the quantile's lag."""
 
-    def __init__(self, period_s: float, quantile: float = 0.95, window: int | None = None) -> None:
+    def __init__(
+        self, period_s: float, quantile: float = 0.95, window: int | None = None, margin: int = STEADY_LAG_MARGIN
+    ) -> None:
         if not period_s > 0:
             raise ValueError(f"period_s must be > 0, got {period_s}")
         if not 0.0 <= quantile < 1.0:
@@ -39,9 +47,12 @@ class SteadyLag:
             window = max(1, round(1.0 / period_s))
         if window < 1:
             raise ValueError(f"window must be >= 1, got {window}")
+        if margin < 0:
+            raise ValueError(f"margin must be >= 0, got {margin}")
         self.period_s = period_s
         self.quantile = quantile
         self.window = window
+        self.margin = margin
         self._lags: list[int] = []
         self._boot: int | None = None
         self.lag_periods: int | None = None  # L, once fixed
@@ -67,7 +78,8 @@ class SteadyLag:
         if steady is None:
             self._lags.append(lag)
             if len(self._lags) >= self.window:
-                self.lag_periods = sorted(self._lags)[min(len(self._lags) - 1, int(self.quantile * len(self._lags)))]
+                ranked = sorted(self._lags)
+                self.lag_periods = ranked[min(len(ranked) - 1, int(self.quantile * len(ranked)))] + self.margin
                 self._lags.clear()
             return newest
         if lag >= steady:
@@ -81,10 +93,11 @@ class SteadyLag:
         return newest
 
     def stats(self) -> dict[str, Any]:
-        """For the station's summary: the quantile, L (periods; None until fixed), the reads and the share
-        of them that took a state older than the newest."""
+        """For the station's summary: the quantile, the margin and L (periods; None until fixed), the reads and
+        the share of them that took a state older than the newest."""
         return {
             "quantile": self.quantile,
+            "margin_periods": self.margin,
             "lag_periods": self.lag_periods,
             "reads": self.reads,
             "older_than_newest_fraction": self.older_than_newest / self.reads if self.reads else 0.0,

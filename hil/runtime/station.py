@@ -200,8 +200,8 @@ def build_parser(role: str) -> OneLineArgumentParser:
     )  # fmt: skip
     p.add_argument(
         "--steady-lag-quantile", type=quantile, default=STEADY_LAG_QUANTILE, metavar="Q",
-        help=f"read the peer's state of a steady lag, the Q quantile of the lags its newest state came at "
-        f"({STEADY_LAG_QUANTILE:g}: a state a little late is not read late; 0: the newest, as it comes)",
+        help=f"read the peer's state of a steady lag, the Q quantile of the lags its newest state came at plus a "
+        f"period ({STEADY_LAG_QUANTILE:g}: a state a little late is not read late; 0: the newest, as it comes)",
     )  # fmt: skip
     p.add_argument(
         "--spin-us", type=non_negative_float, default=SPIN_US, metavar="US",

@@ -304,7 +304,7 @@ def test_take_for_reads_the_state_of_the_steady_lag(pair: Pair) -> None:
     k - L out of the inbox's recent states while newer ones are in."""
     master, slave = pair.master, pair.slave
     assert master is not None and pair.master_session is not None
-    slave.steady_lag = SteadyLag(1e-3, quantile=0.5, window=1)
+    slave.steady_lag = SteadyLag(1e-3, quantile=0.5, window=1, margin=0)
     assert slave.take_for(0) is None
     assert wait_for(lambda: subscribed(pair.master_session, wire.state_key(PREFIX, "master")))
     master.publish(master_state(10))
