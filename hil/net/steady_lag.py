@@ -14,10 +14,10 @@ arrivals' phase: the peer publishes at the end of its cycle's work, which drifts
 within a run, so arrivals that sat just inside a period in the first second can fall just past it later,
 and without the margin a growing share of them was read a period late (up to a third at T = 1 s). With
 the 0.95 quantile and a margin of one period the state is there in nearly every period, at the cost of
-the one or two periods by which L exceeds the newest state's usual lag; a state later than that is read
-late, as without the reader. The peer's period is taken from the state's
-time (its t_s, k_peer periods of the same length): no common clock is needed. A new peer incarnation
-(another boot_id) starts over. quantile 0 reads the newest state, as it comes.
+the period or two by which L exceeds the newest state's usual lag; a state later than that is read late,
+as without the reader. The peer's period is taken from the state's time (its t_s, k_peer periods of the
+same length): no common clock is needed. A new peer incarnation (another boot_id) starts over. quantile
+0 reads the newest state, as it comes.
 """
 
 from __future__ import annotations
