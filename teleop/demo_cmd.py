@@ -27,7 +27,7 @@ from typing import Any
 
 from hil.cli_errors import UsageError, int_in, positive_float, quantile, rerun_url
 from hil.config import to_toml
-from hil.net.steady_lag import STEADY_LAG_QUANTILE
+from hil.net.steady_lag import STEADY_LAG_MARGIN, STEADY_LAG_QUANTILE
 from hil.runtime.scheduling import RT_PRIORITY
 from teleop.child import popen_options
 from teleop.rundir import InUse, new_run_dir, summary_table, write_json, writing
@@ -69,6 +69,9 @@ def register(sub: Any) -> None:
     p.add_argument("--steady-lag-quantile", type=quantile, default=STEADY_LAG_QUANTILE, metavar="Q",
                    help=f"the stations read the peer's state of a steady lag, the Q quantile of the lags its newest "
                    f"state came at plus a period ({STEADY_LAG_QUANTILE:g}; 0: the newest, as it comes)")  # fmt: skip
+    p.add_argument("--steady-lag-margin", type=int_in(0, 100), default=STEADY_LAG_MARGIN, metavar="N",
+                   help=f"the periods the stations' steady lag adds to the quantile's ({STEADY_LAG_MARGIN}), for "
+                   "arrivals that drift later during the run")  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(run=run)
 
@@ -211,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
             (run_dir / "scenario.toml").write_text(to_toml(sc))
             status = run_processes(
                 sc, run_dir, start_timeout, local_topology(), args.mechanism, args.rerun_connect, tls_dir,
-                args.netem_rt_priority, args.rt_priority, args.steady_lag_quantile,
+                args.netem_rt_priority, args.rt_priority, args.steady_lag_quantile, args.steady_lag_margin,
             )  # fmt: skip
             metrics = hil_metrics(sc, run_dir, status)
             write_json(run_dir / "metrics.json", metrics)
@@ -247,13 +250,14 @@ def run_processes(
     netem_rt_priority: int = 0,
     rt_priority: int = RT_PRIORITY,
     steady_lag_quantile: float = STEADY_LAG_QUANTILE,
+    steady_lag_margin: int = STEADY_LAG_MARGIN,
 ) -> str:
     """Run netem (proxy mechanism), slave and master; return "completed", "interrupted" or "failed: <reason>".
 
     With tls_dir the stations use mutual TLS and access control (`secured_station_args`) on the tcp/
     addresses of the topology; the proxy forwards the TLS bytes unchanged. netem_rt_priority: the proxy's
-    `--rt-priority` (0: off); rt_priority: the stations' (0: off); steady_lag_quantile: the stations'
-    `--steady-lag-quantile` (0: they read the newest state)."""
+    `--rt-priority` (0: off); rt_priority: the stations' (0: off); steady_lag_quantile, steady_lag_margin: the
+    stations' `--steady-lag-quantile` (0: they read the newest state) and `--steady-lag-margin`."""
     procs = Processes(run_dir)
     wrap = topo.wrappers
     prefix = f"teleop/{run_dir.name}".replace(" ", "_")
@@ -263,6 +267,7 @@ def run_processes(
         "--config", str(run_dir / "scenario.toml"), "--out", str(run_dir), "--prefix", prefix,
         "--expected-delay-ms", f"{sc.delay_ms}", "--peer-timeout", f"{start_timeout_s}",
         "--rt-priority", str(rt_priority), "--steady-lag-quantile", f"{steady_lag_quantile:g}",
+        "--steady-lag-margin", str(steady_lag_margin),
     ]  # fmt: skip
     if mechanism == "playout":
         common += ["--playout-delay-ms", f"{sc.delay_ms}"]

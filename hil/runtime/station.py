@@ -71,7 +71,7 @@ from hil.net.link_security import (
     read_pem,
     user_name,
 )
-from hil.net.steady_lag import STEADY_LAG_QUANTILE, SteadyLag
+from hil.net.steady_lag import STEADY_LAG_MARGIN, STEADY_LAG_QUANTILE, SteadyLag
 from hil.net.wire import DEFAULT_PREFIX
 from hil.net.zenoh_session import endpoint_arg, make_config, open_session
 from hil.runtime.scheduling import RT_PRIORITY
@@ -156,6 +156,7 @@ class StationOptions:
     spin_us: float
     rt_priority: int
     steady_lag_quantile: float
+    steady_lag_margin: int
 
 
 def build_parser(role: str) -> OneLineArgumentParser:
@@ -202,6 +203,11 @@ def build_parser(role: str) -> OneLineArgumentParser:
         "--steady-lag-quantile", type=quantile, default=STEADY_LAG_QUANTILE, metavar="Q",
         help=f"read the peer's state of a steady lag, the Q quantile of the lags its newest state came at plus a "
         f"period ({STEADY_LAG_QUANTILE:g}: a state a little late is not read late; 0: the newest, as it comes)",
+    )  # fmt: skip
+    p.add_argument(
+        "--steady-lag-margin", type=int_in(0, 100), default=STEADY_LAG_MARGIN, metavar="N",
+        help=f"periods the steady lag adds to the quantile's ({STEADY_LAG_MARGIN}): an arrival that drifts later by "
+        "less than N periods is still read at the same lag, for N periods more of delay",
     )  # fmt: skip
     p.add_argument(
         "--spin-us", type=non_negative_float, default=SPIN_US, metavar="US",
@@ -257,6 +263,7 @@ def parse_options(role: str, argv: Sequence[str] | None) -> tuple[StationOptions
         spin_us=args.spin_us,
         rt_priority=args.rt_priority,
         steady_lag_quantile=args.steady_lag_quantile,
+        steady_lag_margin=args.steady_lag_margin,
     )
     return opts, args
 
@@ -437,7 +444,10 @@ def run_station(opts: StationOptions, role: StationRole, receive_hook: ReceiveHo
         opts.listen, opts.connect, opts.zenoh_config, opts.expected_delay_ms,
         security=opts.security, role=role.role, prefix=opts.prefix,
     )  # fmt: skip
-    steady_lag = SteadyLag(1.0 / role.rate_hz, opts.steady_lag_quantile) if opts.steady_lag_quantile else None
+    steady_lag = (
+        SteadyLag(1.0 / role.rate_hz, opts.steady_lag_quantile, margin=opts.steady_lag_margin)
+        if opts.steady_lag_quantile else None
+    )  # fmt: skip
     link = PeerLink(
         session, role.role, prefix=opts.prefix, intercept=receive_hook, steady_lag=steady_lag, polled=True
     )

@@ -62,6 +62,7 @@ def test_demo_writes_a_complete_run_directory(tmp_path, monkeypatch):
         summary = json.loads((out / f"{role}_summary.json").read_text())
         # each reads the peer's state of one lag, fixed from the quantile of its first second's lags
         assert summary["steady_lag"]["quantile"] == 0.95 and summary["steady_lag"]["lag_periods"] is not None
+        assert summary["steady_lag"]["margin_periods"] == 1
         scheduling = summary["scheduling"]
         expected = "SCHED_FIFO 50" if fifo_allowed() else "SCHED_OTHER (SCHED_FIFO refused"
         assert scheduling.startswith(expected) and m["scheduling"][role] == scheduling, (role, scheduling)
@@ -181,10 +182,13 @@ def test_secured_demo_runs_over_mutual_tls_through_the_proxy(tmp_path, make_cert
     ]
 
 
-def test_demo_runs_the_proxy_in_sched_fifo_when_asked(tmp_path):
+def test_demo_runs_the_proxy_in_sched_fifo_and_the_stations_with_their_margin_when_asked(tmp_path):
     out = tmp_path / "run"
-    r = demo("--netem-rt-priority", "10", "--delay-ms", "50", "--duration", "3", "--out", str(out), "--no-plots")
+    r = demo("--netem-rt-priority", "10", "--steady-lag-margin", "3", "--delay-ms", "50", "--duration", "3",
+             "--out", str(out), "--no-plots")  # fmt: skip
     assert r.returncode == 0, r.stdout + r.stderr
+    for role in ("master", "slave"):
+        assert json.loads((out / f"{role}_summary.json").read_text())["steady_lag"]["margin_periods"] == 3
     directions = json.loads((out / "netem_stats.json").read_text())["directions"]
     for d in ("up", "down"):
         assert directions[d]["rt_priority"] == 10 and directions[d]["realtime"] is fifo_allowed()

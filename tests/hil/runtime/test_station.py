@@ -194,6 +194,14 @@ def test_the_control_thread_asks_for_sched_fifo_50_unless_told_otherwise(capsys)
     assert exc.value.code == 2 and "--rt-priority: must be in 0..99, got 100" in capsys.readouterr().err
 
 
+def test_the_steady_lag_margin_is_one_period_unless_told_otherwise(capsys):
+    assert parse_options("master", [])[0].steady_lag_margin == 1
+    assert parse_options("slave", ["--steady-lag-margin", "0"])[0].steady_lag_margin == 0
+    with pytest.raises(SystemExit) as exc:
+        parse_options("slave", ["--steady-lag-margin", "-1"])
+    assert exc.value.code == 2 and "--steady-lag-margin: must be in 0..100, got -1" in capsys.readouterr().err
+
+
 def test_unknown_controller_option_is_one_line():
     r = subprocess.run([sys.executable, "-m", "master_station", "--controller", "pd"], capture_output=True, text=True,
                        timeout=60)  # fmt: skip
