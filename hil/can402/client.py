@@ -18,6 +18,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import can
 
@@ -88,10 +89,10 @@ class Emcy:
     time_s: float  # time.monotonic() at reception
 
 
-@dataclass(frozen=True)
-class Feedback:
+class Feedback(NamedTuple):
     """One cycle's feedback in SI units. complete is False when a TPDO did not arrive in time; the
-    missing values are then the last ones received."""
+    missing values are then the last ones received. (A NamedTuple: one is built every period, at a
+    quarter of a frozen dataclass's cost.)"""
 
     cycle: int
     position_m: float
@@ -456,15 +457,9 @@ class DriveClient:
         statusword, position, torque = self._raw1
         velocity, force = self._raw2
         fb = Feedback(
-            cycle=self.cycle,
-            position_m=sc.position_m(position),
-            velocity_mps=sc.velocity_mps(velocity),
-            force_n=sc.force_n(force),
-            torque_n=sc.torque_n(torque),
-            statusword=statusword,
-            state=decode_statusword(statusword),
-            complete=complete,
-        )
+            self.cycle, sc.position_m(position), sc.velocity_mps(velocity), sc.force_n(force), sc.torque_n(torque),
+            statusword, decode_statusword(statusword), complete,
+        )  # fmt: skip
         self.cycle += 1
         return fb
 

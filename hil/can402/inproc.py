@@ -55,37 +55,53 @@ class InProcessBus(can.BusABC):
         self.channel_info = f"in-process bus channel {channel}"
         self._queue: deque[can.Message] = deque(maxlen=rx_queue_size or None)
         self._ready = threading.Condition(threading.Lock())
+        self._waiting = 0  # readers blocked in _recv_internal (guarded by _ready)
         self._handler: Handler | None = None
+        # the channel's other buses, split by how they take a frame (rebuilt when the channel changes)
+        self._queued_peers: list[InProcessBus] = []
+        self._handled_peers: list[InProcessBus] = []
         self.rx_overflows = 0
         self._open = True
         with _channels_lock:
             self._peers = _channels.setdefault(channel, [])
             self._peers.append(self)
+            self._regroup()
+
+    def _regroup(self) -> None:
+        """Rebuild every bus of the channel's peer lists (with _channels_lock held)."""
+        for bus in self._peers:
+            others = [peer for peer in self._peers if peer is not bus]
+            bus._queued_peers = [peer for peer in others if peer._handler is None]
+            bus._handled_peers = [peer for peer in others if peer._handler is not None]
 
     def set_handler(self, handler: Handler | None) -> None:
         """Deliver frames from the other buses by calling handler(msg) in the sender's thread."""
-        self._handler = handler
+        with _channels_lock:
+            self._handler = handler
+            self._regroup()
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         if not self._open:
             raise can.CanOperationError("bus is shut down")
         now = time.time()
-        peers = [bus for bus in self._peers if bus is not self]
         # queued readers get the frame before any handler can answer it, as on a real bus
-        for bus in peers:
-            if bus._handler is None:
-                bus._enqueue(copy_message(msg, now, self.channel_id))
-        for bus in peers:
+        for bus in self._queued_peers:
+            bus._enqueue(copy_message(msg, now, self.channel_id))
+        for bus in self._handled_peers:
             handler = bus._handler
             if handler is not None:
                 handler(copy_message(msg, now, self.channel_id))
 
     def _enqueue(self, msg: can.Message) -> None:
-        with self._ready:
-            if self._queue.maxlen is not None and len(self._queue) == self._queue.maxlen:
-                self.rx_overflows += 1
-            self._queue.append(msg)
-            self._ready.notify()
+        q = self._queue
+        if q.maxlen is not None and len(q) == q.maxlen:
+            self.rx_overflows += 1
+        q.append(msg)
+        # a reader counts itself waiting (under the lock) before it looks at the queue, so one that
+        # looked before this append is counted here and woken; one that looks after it sees the frame
+        if self._waiting:
+            with self._ready:
+                self._ready.notify()
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         q = self._queue
@@ -94,8 +110,12 @@ class InProcessBus(can.BusABC):
         if timeout == 0:
             return None, False
         with self._ready:
-            if not q and not self._ready.wait_for(lambda: bool(q) or not self._open, timeout):
-                return None, False
+            self._waiting += 1
+            try:
+                if not q and not self._ready.wait_for(lambda: bool(q) or not self._open, timeout):
+                    return None, False
+            finally:
+                self._waiting -= 1
         return (q.popleft(), False) if q else (None, False)
 
     def shutdown(self) -> None:
@@ -106,6 +126,7 @@ class InProcessBus(can.BusABC):
             self._ready.notify_all()
         with _channels_lock:
             self._peers.remove(self)
+            self._regroup()
             if not self._peers:
                 _channels.pop(self.channel_id, None)
         super().shutdown()
