@@ -14,6 +14,7 @@ from hil.device.scaling import DriveScaling
 from hil.device.servo import ServoAxis
 from hil.plant.robot_environment import RobotEnvironmentWorld
 from hil.plant.world import Impedance
+from tests.waiting import wait_for
 
 
 def test_handler_runs_in_the_senders_thread_and_replies_are_queued_before_send_returns():
@@ -35,6 +36,47 @@ def test_handler_runs_in_the_senders_thread_and_replies_are_queued_before_send_r
         assert c.recv(0.01) is None
     finally:
         for bus in (a, b, c):
+            bus.shutdown()
+
+
+def test_a_reader_blocked_in_recv_is_woken_by_a_frame_sent_while_it_waits():
+    a, b = InProcessBus("t4"), InProcessBus("t4")
+    got = []
+    reader = threading.Thread(target=lambda: got.append(b.recv(30.0)))
+    try:
+        reader.start()
+        wait_for(lambda: b._waiting == 1, 10.0, "the reader waiting in recv")
+        a.send(can.Message(arbitration_id=0x181, data=b"\x02", is_extended_id=False))
+        reader.join(10.0)  # woken by the frame, long before its 30 s timeout
+        assert not reader.is_alive()
+        assert got[0] is not None and got[0].arbitration_id == 0x181 and got[0].data == b"\x02"
+        assert b._waiting == 0
+    finally:
+        for bus in (a, b):
+            bus.shutdown()
+        reader.join(10.0)
+
+
+def test_a_handler_set_or_cleared_later_changes_how_the_bus_takes_frames():
+    a, b = InProcessBus("t5"), InProcessBus("t5")
+    seen = []
+    try:
+        b.set_handler(seen.append)
+        a.send(can.Message(arbitration_id=0x80, data=b"", is_extended_id=False))
+        assert [m.arbitration_id for m in seen] == [0x80] and b.recv(0) is None
+        b.set_handler(None)  # back to its queue
+        a.send(can.Message(arbitration_id=0x81, data=b"", is_extended_id=False))
+        assert len(seen) == 1 and b.recv(0).arbitration_id == 0x81
+        c = InProcessBus("t5")  # a bus joining later gets the frames sent after it opened
+        try:
+            a.send(can.Message(arbitration_id=0x82, data=b"", is_extended_id=False))
+            assert c.recv(0).arbitration_id == 0x82 and b.recv(0).arbitration_id == 0x82
+        finally:
+            c.shutdown()
+        a.send(can.Message(arbitration_id=0x83, data=b"", is_extended_id=False))  # not to the closed bus
+        assert b.recv(0).arbitration_id == 0x83 and c.recv(0) is None
+    finally:
+        for bus in (a, b):
             bus.shutdown()
 
 
