@@ -29,7 +29,7 @@ from typing import Protocol
 
 import numpy as np
 
-from hil.runtime.scheduling import try_sched_fifo
+from hil.runtime.scheduling import raise_other_threads, restore_threads, try_sched_fifo
 
 PR_SET_TIMERSLACK = 29
 M_ARENA_MAX = -8  # glibc mallopt parameter
@@ -82,7 +82,10 @@ class CycleLoop:
     while running (process-wide; restored after), so other Python threads cannot hold the GIL for
     the default 5 ms when the control thread wakes; None leaves it alone. `fifo_priority` asks for
     SCHED_FIFO for the calling thread while it runs (falls back silently; see `realtime` and `sched`; the thread's
-    scheduling is restored after): the processes sharing the cores then no longer preempt the cycle.
+    scheduling is restored after): the processes sharing the cores then no longer preempt the cycle. With it,
+    the process's other Python threads run in SCHED_FIFO one priority lower while the loop runs
+    (`hil.runtime.scheduling.raise_other_threads`; `helpers_raised` counts them), so that none of them is
+    preempted while it holds the GIL the cycle waits for; `raise_helpers=False` leaves them alone.
     """
 
     def __init__(
@@ -94,6 +97,7 @@ class CycleLoop:
         spin_us: float = 100.0,
         fifo_priority: int | None = None,
         switch_interval_s: float | None = 1e-4,
+        raise_helpers: bool = True,
     ) -> None:
         if not rate_hz > 0:
             raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
@@ -106,7 +110,9 @@ class CycleLoop:
         self.spin_ns = int(spin_us * 1000)
         self.fifo_priority = fifo_priority
         self.switch_interval_s = switch_interval_s
+        self.raise_helpers = raise_helpers
         self.sched = "not started"
+        self.helpers_raised = 0  # other threads of the process run in SCHED_FIFO one priority lower
         self.realtime = False  # whether run() got SCHED_FIFO
         self.late_ns = 0
         self._stop = False
@@ -136,6 +142,13 @@ class CycleLoop:
         self.realtime, self.sched = (
             (False, "SCHED_OTHER") if self.fifo_priority is None else try_sched_fifo(self.fifo_priority)
         )
+        helpers = []
+        if self.realtime and self.raise_helpers and self.fifo_priority is not None:
+            helper_priority = max(1, self.fifo_priority - 1)
+            helpers = raise_other_threads(helper_priority)
+            self.helpers_raised = len(helpers)
+            if helpers:
+                self.sched += f", {len(helpers)} other threads SCHED_FIFO {helper_priority}"
         old_switch = sys.getswitchinterval()
         if self.switch_interval_s is not None:
             sys.setswitchinterval(self.switch_interval_s)
@@ -181,6 +194,7 @@ class CycleLoop:
             sys.setswitchinterval(old_switch)
             if not frozen_before:  # the caller's own frozen objects stay frozen
                 gc.unfreeze()
+            restore_threads(helpers)
             if self.realtime:
                 os.sched_setscheduler(0, *old_sched)
         return self.stats()

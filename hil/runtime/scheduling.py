@@ -15,3 +15,42 @@ def try_sched_fifo(priority: int) -> tuple[bool, str]:
     except (OSError, AttributeError) as exc:
         return False, f"SCHED_OTHER (SCHED_FIFO refused: {exc})"
     return True, f"SCHED_FIFO {priority}"
+
+
+SavedScheduling = list[tuple[int, int, os.sched_param]]  # (thread id, policy, parameters) before a change
+
+
+def raise_other_threads(priority: int) -> SavedScheduling:
+    """Put the process's other Python threads (`threading.enumerate()`) in SCHED_FIFO at `priority`; return
+    what each had, for `restore_threads`. A thread that refuses (or has ended) is left as it is.
+
+    Why: the control thread in SCHED_FIFO still needs the GIL, and a normally scheduled thread of the
+    process that holds it (the Zenoh sender, the trace writer, the emulated drive's timers) can be
+    preempted by any other process while it does: the control thread then waits for that thread's next
+    turn on a core. Just below the control thread, such a thread finishes what it does with the GIL first.
+    These threads block on queues and timers between their short pieces of work, so they do not starve
+    the rest of the machine."""
+    import threading
+
+    me = threading.get_native_id()
+    saved: SavedScheduling = []
+    for thread in threading.enumerate():
+        tid = thread.native_id
+        if tid is None or tid == me:
+            continue
+        try:
+            before = os.sched_getscheduler(tid), os.sched_getparam(tid)
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError):
+            continue
+        saved.append((tid, *before))
+    return saved
+
+
+def restore_threads(saved: SavedScheduling) -> None:
+    """Give each thread of `raise_other_threads` its scheduling back (threads that have ended are skipped)."""
+    for tid, policy, param in saved:
+        try:
+            os.sched_setscheduler(tid, policy, param)
+        except OSError:
+            continue

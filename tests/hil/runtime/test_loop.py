@@ -178,8 +178,40 @@ def test_fifo_priority_holds_during_the_cycles_and_is_restored_after() -> None:
         return loop.sched, seen, os.sched_getscheduler(0)
 
     sched, during, after = _in_thread(run)
-    assert sched == "SCHED_FIFO 7" and during == {os.SCHED_FIFO}
+    assert sched.startswith("SCHED_FIFO 7") and during == {os.SCHED_FIFO}
     assert after == os.SCHED_OTHER
+
+
+@pytest.mark.skipif(not fifo_allowed(), reason="SCHED_FIFO needs root or CAP_SYS_NICE")
+@pytest.mark.parametrize("raise_helpers", [True, False])
+def test_the_other_threads_run_one_priority_lower_during_the_cycles_when_asked(raise_helpers: bool) -> None:
+    release = threading.Event()
+    helper = threading.Thread(target=release.wait, name="helper")
+    helper.start()
+    tid = helper.native_id
+
+    def run() -> tuple[str, int, set[tuple[int, int]]]:
+        seen: set[tuple[int, int]] = set()
+
+        def cycle(k: int, d: int) -> None:
+            seen.add((os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority))
+
+        loop = CycleLoop(cycle, rate_hz=500.0, duration_s=0.05, fifo_priority=7, raise_helpers=raise_helpers)
+        loop.run()
+        return loop.sched, loop.helpers_raised, seen
+
+    try:
+        sched, raised, during = _in_thread(run)
+        after = os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority
+    finally:
+        release.set()
+        helper.join()
+    assert after == (os.SCHED_OTHER, 0)
+    if raise_helpers:  # the helper, and pytest's own thread waiting for the loop's
+        assert during == {(os.SCHED_FIFO, 6)} and raised >= 2
+        assert sched == f"SCHED_FIFO 7, {raised} other threads SCHED_FIFO 6"
+    else:
+        assert during == {(os.SCHED_OTHER, 0)} and raised == 0 and sched == "SCHED_FIFO 7"
 
 
 @pytest.mark.skipif(fifo_allowed(), reason="SCHED_FIFO is allowed here: nothing is refused")
