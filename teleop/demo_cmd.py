@@ -60,9 +60,10 @@ def register(sub: Any) -> None:
         help="secured link: mutual TLS and access control with the certificates of `teleop certs DIR` (default: "
         "a plain link, all on loopback)",
     )  # fmt: skip
-    p.add_argument("--netem-rt-priority", type=int_in(0, 99), default=0, metavar="N",
-                   help="SCHED_FIFO priority of the netem proxy's threads (0: normal scheduling; needs CAP_SYS_NICE): "
-                   "on a loaded host its releases stay on time")  # fmt: skip
+    p.add_argument("--netem-rt-priority", type=int_in(0, 99), default=None, metavar="N",
+                   help="SCHED_FIFO priority of the netem proxy's threads (default: one below --rt-priority, as the "
+                   "stations' other threads; 0: normal scheduling; needs CAP_SYS_NICE): on a loaded host its releases "
+                   "stay on time")  # fmt: skip
     p.add_argument("--rt-priority", type=int_in(0, 99), default=RT_PRIORITY, metavar="N",
                    help=f"SCHED_FIFO priority of the stations' control threads ({RT_PRIORITY}; 0: normal scheduling; "
                    "needs CAP_SYS_NICE, else normal scheduling and a note in their logs)")  # fmt: skip
@@ -247,7 +248,7 @@ def run_processes(
     mechanism: str = "proxy",
     rerun_connect: str | None = None,
     tls_dir: Path | None = None,
-    netem_rt_priority: int = 0,
+    netem_rt_priority: int | None = None,
     rt_priority: int = RT_PRIORITY,
     steady_lag_quantile: float = STEADY_LAG_QUANTILE,
     steady_lag_margin: int = STEADY_LAG_MARGIN,
@@ -256,8 +257,12 @@ def run_processes(
 
     With tls_dir the stations use mutual TLS and access control (`secured_station_args`) on the tcp/
     addresses of the topology; the proxy forwards the TLS bytes unchanged. netem_rt_priority: the proxy's
-    `--rt-priority` (0: off); rt_priority: the stations' (0: off); steady_lag_quantile, steady_lag_margin: the
-    stations' `--steady-lag-quantile` (0: they read the newest state) and `--steady-lag-margin`."""
+    `--rt-priority` (0: off; None: rt_priority - 1, the priority of the stations' threads besides their control
+    threads, which would otherwise leave the proxy waiting); rt_priority: the stations' (0: off);
+    steady_lag_quantile, steady_lag_margin: the stations' `--steady-lag-quantile` (0: they read the newest state)
+    and `--steady-lag-margin`."""
+    if netem_rt_priority is None:
+        netem_rt_priority = max(0, rt_priority - 1)
     procs = Processes(run_dir)
     wrap = topo.wrappers
     prefix = f"teleop/{run_dir.name}".replace(" ", "_")

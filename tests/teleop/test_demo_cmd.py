@@ -66,6 +66,11 @@ def test_demo_writes_a_complete_run_directory(tmp_path, monkeypatch):
         scheduling = summary["scheduling"]
         expected = "SCHED_FIFO 50" if fifo_allowed() else "SCHED_OTHER (SCHED_FIFO refused"
         assert scheduling.startswith(expected) and m["scheduling"][role] == scheduling, (role, scheduling)
+        # its other threads (the Zenoh sender, the trace writer, the drive's timers) one priority lower
+        assert ("other threads SCHED_FIFO 49" in scheduling) is fifo_allowed(), (role, scheduling)
+    # the proxy's threads at the stations' other threads' priority
+    for d in json.loads((out / "netem_stats.json").read_text())["directions"].values():
+        assert d["rt_priority"] == 49 and d["realtime"] is fifo_allowed()
     # the master runs the 6 s: 6000 deadlines, its last row no further from the end than its skipped deadlines
     master_loop = json.loads((out / "master_summary.json").read_text())["loop"]
     assert master_loop["cycles"] + master_loop["skipped_deadlines"] == 6000
