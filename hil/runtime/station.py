@@ -215,8 +215,9 @@ def build_parser(role: str) -> OneLineArgumentParser:
     )  # fmt: skip
     p.add_argument(
         "--rt-priority", type=int_in(0, 99), default=RT_PRIORITY, metavar="N",
-        help=f"SCHED_FIFO priority of the control thread ({RT_PRIORITY}; 0: normal scheduling; needs CAP_SYS_NICE, "
-        "else normal scheduling and a note in the log): the other processes on the cores no longer delay its cycles",
+        help=f"SCHED_FIFO priority of the control thread ({RT_PRIORITY}; its other threads one lower; 0: normal "
+        "scheduling; needs CAP_SYS_NICE, else normal scheduling and a note in the log): the other processes on the "
+        "cores no longer delay its cycles",
     )  # fmt: skip
     p.add_argument("--rerun-connect", type=rerun_url, metavar="URL", help="log live to a Rerun viewer (rerun+http://HOST:9876/proxy)")
     p.add_argument("--rerun-save", action="store_true", help="log to <out>/<role>.rrd at full rate")
