@@ -20,23 +20,34 @@ def try_sched_fifo(priority: int) -> tuple[bool, str]:
 SavedScheduling = list[tuple[int, int, os.sched_param]]  # (thread id, policy, parameters) before a change
 
 
+def _thread_ids() -> list[int]:
+    """Every thread of the process (Linux: /proc/self/task, Zenoh's own threads included), else the Python ones."""
+    try:
+        return [int(tid) for tid in os.listdir("/proc/self/task")]
+    except OSError:
+        import threading
+
+        return [t.native_id for t in threading.enumerate() if t.native_id is not None]
+
+
 def raise_other_threads(priority: int) -> SavedScheduling:
-    """Put the process's other Python threads (`threading.enumerate()`) in SCHED_FIFO at `priority`; return
-    what each had, for `restore_threads`. A thread that refuses (or has ended) is left as it is.
+    """Put the process's other threads in SCHED_FIFO at `priority`; return what each had, for
+    `restore_threads`. A thread that refuses (or has ended) is left as it is.
 
     Why: the control thread in SCHED_FIFO still needs the GIL, and a normally scheduled thread of the
     process that holds it (the Zenoh sender, the trace writer, the emulated drive's timers) can be
     preempted by any other process while it does: the control thread then waits for that thread's next
-    turn on a core. Just below the control thread, such a thread finishes what it does with the GIL first.
-    These threads block on queues and timers between their short pieces of work, so they do not starve
-    the rest of the machine."""
+    turn on a core. Zenoh's own threads (its I/O and timers, no GIL) carry the peer's states: preempted,
+    they deliver them late. Just below the control thread, such a thread finishes its piece of work first.
+    These threads block on queues, sockets and timers between short pieces of work, so they do not starve
+    the rest of the machine; a thread that spun would (the kernel's real-time throttling still leaves the
+    others 5 % of each core)."""
     import threading
 
     me = threading.get_native_id()
     saved: SavedScheduling = []
-    for thread in threading.enumerate():
-        tid = thread.native_id
-        if tid is None or tid == me:
+    for tid in _thread_ids():
+        if tid == me:
             continue
         try:
             before = os.sched_getscheduler(tid), os.sched_getparam(tid)

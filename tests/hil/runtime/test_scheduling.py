@@ -7,7 +7,9 @@ import threading
 
 import pytest
 
+from hil.net.zenoh_session import open_session
 from hil.runtime.scheduling import raise_other_threads, restore_threads
+from tests.netem.helpers import free_port
 from tests.scheduling import fifo_allowed
 
 
@@ -46,3 +48,21 @@ def test_a_thread_that_ended_meanwhile_is_skipped_when_restoring() -> None:
     others = [(tid, (policy, param.sched_priority)) for tid, policy, param in saved if tid != helper.native_id]
     assert all(_policy(tid) == before for tid, before in others)
 
+
+
+@pytest.mark.skipif(not fifo_allowed(), reason="SCHED_FIFO needs root or CAP_SYS_NICE")
+def test_zenohs_own_threads_are_raised_too() -> None:
+    session = open_session(listen=[f"tcp/127.0.0.1:{free_port()}"])
+    try:
+        python_ids = {t.native_id for t in threading.enumerate()}
+        saved = raise_other_threads(3)
+        try:
+            others = [tid for tid, _, _ in saved if tid not in python_ids]
+            assert others, "no thread besides the Python ones was raised"
+            assert all(_policy(tid) == (os.SCHED_FIFO, 3) for tid in others)
+        finally:
+            restore_threads(saved)
+        assert all(_policy(tid) == (policy, param.sched_priority) for tid, policy, param in saved
+                   if os.path.exists(f"/proc/self/task/{tid}"))  # fmt: skip
+    finally:
+        session.close()
