@@ -83,7 +83,7 @@ class CycleLoop:
     the default 5 ms when the control thread wakes; None leaves it alone. `fifo_priority` asks for
     SCHED_FIFO for the calling thread while it runs (falls back silently; see `realtime` and `sched`; the thread's
     scheduling is restored after): the processes sharing the cores then no longer preempt the cycle. With it,
-    the process's other Python threads run in SCHED_FIFO one priority lower while the loop runs
+    the process's other threads run in SCHED_FIFO one priority lower while the loop runs
     (`hil.runtime.scheduling.raise_other_threads`; `helpers_raised` counts them), so that none of them is
     preempted while it holds the GIL the cycle waits for; `raise_helpers=False` leaves them alone.
     """
