@@ -27,7 +27,7 @@ from typing import Any
 
 from hil.cli_errors import UsageError, int_in, positive_float, quantile, rerun_url
 from hil.config import to_toml
-from hil.net.steady_lag import STEADY_LAG_MARGIN, STEADY_LAG_QUANTILE
+from hil.net.steady_lag import STEADY_LAG_QUANTILE
 from hil.runtime.scheduling import RT_PRIORITY
 from teleop.child import popen_options
 from teleop.rundir import InUse, new_run_dir, summary_table, write_json, writing
@@ -70,9 +70,9 @@ def register(sub: Any) -> None:
     p.add_argument("--steady-lag-quantile", type=quantile, default=STEADY_LAG_QUANTILE, metavar="Q",
                    help=f"the stations read the peer's state of a steady lag, the Q quantile of the lags its newest "
                    f"state came at plus a period ({STEADY_LAG_QUANTILE:g}; 0: the newest, as it comes)")  # fmt: skip
-    p.add_argument("--steady-lag-margin", type=int_in(0, 100), default=STEADY_LAG_MARGIN, metavar="N",
-                   help=f"the periods the stations' steady lag adds to the quantile's ({STEADY_LAG_MARGIN}), for "
-                   "arrivals that drift later during the run")  # fmt: skip
+    p.add_argument("--steady-lag-margin", type=int_in(0, 100), default=None, metavar="N",
+                   help="the periods the stations' steady lag adds to the quantile's (default: 1 ms of them, 1 at "
+                   "1 kHz, 2 at 2 kHz), for arrivals that drift later during the run")  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.set_defaults(run=run)
 
@@ -251,7 +251,7 @@ def run_processes(
     netem_rt_priority: int | None = None,
     rt_priority: int = RT_PRIORITY,
     steady_lag_quantile: float = STEADY_LAG_QUANTILE,
-    steady_lag_margin: int = STEADY_LAG_MARGIN,
+    steady_lag_margin: int | None = None,
 ) -> str:
     """Run netem (proxy mechanism), slave and master; return "completed", "interrupted" or "failed: <reason>".
 
@@ -260,7 +260,7 @@ def run_processes(
     `--rt-priority` (0: off; None: rt_priority - 1, the priority of the stations' threads besides their control
     threads, which would otherwise leave the proxy waiting); rt_priority: the stations' (0: off);
     steady_lag_quantile, steady_lag_margin: the stations' `--steady-lag-quantile` (0: they read the newest state)
-    and `--steady-lag-margin`."""
+    and `--steady-lag-margin` (None: their default, 1 ms of periods)."""
     if netem_rt_priority is None:
         netem_rt_priority = max(0, rt_priority - 1)
     procs = Processes(run_dir)
@@ -272,8 +272,9 @@ def run_processes(
         "--config", str(run_dir / "scenario.toml"), "--out", str(run_dir), "--prefix", prefix,
         "--expected-delay-ms", f"{sc.delay_ms}", "--peer-timeout", f"{start_timeout_s}",
         "--rt-priority", str(rt_priority), "--steady-lag-quantile", f"{steady_lag_quantile:g}",
-        "--steady-lag-margin", str(steady_lag_margin),
     ]  # fmt: skip
+    if steady_lag_margin is not None:
+        common += ["--steady-lag-margin", str(steady_lag_margin)]
     if mechanism == "playout":
         common += ["--playout-delay-ms", f"{sc.delay_ms}"]
     if rerun_connect:

@@ -12,11 +12,13 @@ stays fixed, so that the delay the law sees is constant, as it is in the offline
 re-estimated as it goes moved between two values and made the delay vary). The margin is for the
 arrivals' phase: the peer publishes at the end of its cycle's work, which drifts by tens of microseconds
 within a run, so arrivals that sat just inside a period in the first second can fall just past it later,
-and without the margin a growing share of them was read a period late (up to a third at T = 1 s). With
-the 0.95 quantile and a margin of one period the state is there in nearly every period, at the cost of
-the period or two by which L exceeds the newest state's usual lag; a state later than that is read late,
-as without the reader. The peer's period is taken from the state's time (its t_s, k_peer periods of the
-same length): no common clock is needed. A new peer incarnation (another boot_id) starts over. quantile
+and without the margin a growing share of them was read a period late (up to a third at T = 1 s). The
+margin is a time, 1 ms by default (one period at 1 kHz, two at 2 kHz), because the arrivals' drift and
+jitter are: at 2 kHz a margin of one period still left 1-36 % of the reads late. With the 0.95 quantile
+and that margin the state is there in nearly every period, at the cost of the millisecond or so by which L
+exceeds the newest state's usual lag; a state later than that is read late, as without the reader. The
+peer's period is taken from the state's time (its t_s, k_peer periods of the same length): no common clock
+is needed. A new peer incarnation (another boot_id) starts over. quantile
 0 reads the newest state, as it comes.
 """
 
@@ -28,16 +30,21 @@ from typing import Any
 from hil.net.link import Received
 
 STEADY_LAG_QUANTILE = 0.95  # the stations' default
-STEADY_LAG_MARGIN = 1  # periods added to the quantile's lag
+STEADY_LAG_MARGIN_S = 1e-3  # the margin added to the quantile's lag by default (s), in whole periods
+
+
+def default_margin(period_s: float) -> int:
+    """The periods of margin by default: STEADY_LAG_MARGIN_S in whole periods, at least one (1 at 1 kHz, 2 at 2 kHz)."""
+    return max(1, round(STEADY_LAG_MARGIN_S / period_s))
 
 
 class SteadyLag:
     """The peer's states read at a steady lag: see the module docstring. period_s (s): both stations' control
     period; quantile in [0, 1); window: the periods whose lags fix L (None: those of the first second); margin:
-    periods added to the quantile's lag."""
+    periods added to the quantile's lag (None: `default_margin`, a millisecond's worth)."""
 
     def __init__(
-        self, period_s: float, quantile: float = 0.95, window: int | None = None, margin: int = STEADY_LAG_MARGIN
+        self, period_s: float, quantile: float = 0.95, window: int | None = None, margin: int | None = None
     ) -> None:
         if not period_s > 0:
             raise ValueError(f"period_s must be > 0, got {period_s}")
@@ -47,6 +54,8 @@ class SteadyLag:
             window = max(1, round(1.0 / period_s))
         if window < 1:
             raise ValueError(f"window must be >= 1, got {window}")
+        if margin is None:
+            margin = default_margin(period_s)
         if margin < 0:
             raise ValueError(f"margin must be >= 0, got {margin}")
         self.period_s = period_s

@@ -71,7 +71,7 @@ from hil.net.link_security import (
     read_pem,
     user_name,
 )
-from hil.net.steady_lag import STEADY_LAG_MARGIN, STEADY_LAG_QUANTILE, SteadyLag
+from hil.net.steady_lag import STEADY_LAG_QUANTILE, SteadyLag
 from hil.net.wire import DEFAULT_PREFIX
 from hil.net.zenoh_session import endpoint_arg, make_config, open_session
 from hil.runtime.scheduling import RT_PRIORITY
@@ -156,7 +156,7 @@ class StationOptions:
     spin_us: float
     rt_priority: int
     steady_lag_quantile: float
-    steady_lag_margin: int
+    steady_lag_margin: int | None  # None: hil.net.steady_lag.default_margin
 
 
 def build_parser(role: str) -> OneLineArgumentParser:
@@ -205,9 +205,9 @@ def build_parser(role: str) -> OneLineArgumentParser:
         f"period ({STEADY_LAG_QUANTILE:g}: a state a little late is not read late; 0: the newest, as it comes)",
     )  # fmt: skip
     p.add_argument(
-        "--steady-lag-margin", type=int_in(0, 100), default=STEADY_LAG_MARGIN, metavar="N",
-        help=f"periods the steady lag adds to the quantile's ({STEADY_LAG_MARGIN}): an arrival that drifts later by "
-        "less than N periods is still read at the same lag, for N periods more of delay",
+        "--steady-lag-margin", type=int_in(0, 100), default=None, metavar="N",
+        help="periods the steady lag adds to the quantile's (default: 1 ms of them, 1 at 1 kHz, 2 at 2 kHz): an "
+        "arrival that drifts later by less than N periods is still read at the same lag, for N periods more of delay",
     )  # fmt: skip
     p.add_argument(
         "--spin-us", type=non_negative_float, default=SPIN_US, metavar="US",

@@ -9,7 +9,7 @@ import pytest
 
 from hil.net import wire
 from hil.net.link import RECENT, Received
-from hil.net.steady_lag import SteadyLag
+from hil.net.steady_lag import SteadyLag, default_margin
 from hil.net.wire import MasterState
 
 PERIOD = 1e-3
@@ -93,3 +93,8 @@ def test_bad_arguments() -> None:
     for kwargs in ({"period_s": 0.0}, {"quantile": 1.0}, {"quantile": -0.1}, {"window": 0}, {"margin": -1}):
         with pytest.raises(ValueError):
             SteadyLag(**{"period_s": PERIOD, **kwargs})
+
+
+def test_the_default_margin_is_a_millisecond_of_periods() -> None:
+    assert [SteadyLag(1.0 / rate).margin for rate in (250.0, 500.0, 1000.0, 2000.0, 4000.0)] == [1, 1, 1, 2, 4]
+    assert default_margin(1.0 / 3000.0) == 3 and SteadyLag(1e-3, margin=0).margin == 0

@@ -194,8 +194,9 @@ def test_the_control_thread_asks_for_sched_fifo_50_unless_told_otherwise(capsys)
     assert exc.value.code == 2 and "--rt-priority: must be in 0..99, got 100" in capsys.readouterr().err
 
 
-def test_the_steady_lag_margin_is_one_period_unless_told_otherwise(capsys):
-    assert parse_options("master", [])[0].steady_lag_margin == 1
+def test_the_steady_lag_margin_is_a_millisecond_of_periods_unless_told_otherwise(capsys):
+    assert parse_options("master", [])[0].steady_lag_margin is None  # SteadyLag's default_margin
+    assert parse_options("master", ["--steady-lag-margin", "3"])[0].steady_lag_margin == 3
     assert parse_options("slave", ["--steady-lag-margin", "0"])[0].steady_lag_margin == 0
     with pytest.raises(SystemExit) as exc:
         parse_options("slave", ["--steady-lag-margin", "-1"])
