@@ -69,7 +69,8 @@ def register(sub: Any) -> None:
                    "needs CAP_SYS_NICE, else normal scheduling and a note in their logs)")  # fmt: skip
     p.add_argument("--steady-lag-quantile", type=quantile, default=STEADY_LAG_QUANTILE, metavar="Q",
                    help=f"the stations read the peer's state of a steady lag, the Q quantile of the lags its newest "
-                   f"state came at plus a period ({STEADY_LAG_QUANTILE:g}; 0: the newest, as it comes)")  # fmt: skip
+                   f"state came at plus --steady-lag-margin ({STEADY_LAG_QUANTILE:g}; 0: the newest, as it "
+                   "comes)")  # fmt: skip
     p.add_argument("--steady-lag-margin", type=int_in(0, 100), default=None, metavar="N",
                    help="the periods the stations' steady lag adds to the quantile's (default: 1 ms of them, 1 at "
                    "1 kHz, 2 at 2 kHz), for arrivals that drift later during the run")  # fmt: skip

@@ -18,8 +18,8 @@ jitter are: at 2 kHz a margin of one period still left 1-36 % of the reads late.
 and that margin the state is there in nearly every period, at the cost of the millisecond or so by which L
 exceeds the newest state's usual lag; a state later than that is read late, as without the reader. The
 peer's period is taken from the state's time (its t_s, k_peer periods of the same length): no common clock
-is needed. A new peer incarnation (another boot_id) starts over. quantile
-0 reads the newest state, as it comes.
+is needed. A new peer incarnation (another boot_id) starts over. quantile 0 reads the newest state, as it
+comes.
 """
 
 from __future__ import annotations

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import threading
 
 RT_PRIORITY = 50  # the stations' SCHED_FIFO priority for their control threads, as ros2_control's controller manager
 
@@ -25,8 +26,6 @@ def _thread_ids() -> list[int]:
     try:
         return [int(tid) for tid in os.listdir("/proc/self/task")]
     except OSError:
-        import threading
-
         return [t.native_id for t in threading.enumerate() if t.native_id is not None]
 
 
@@ -42,8 +41,6 @@ def raise_other_threads(priority: int) -> SavedScheduling:
     These threads block on queues, sockets and timers between short pieces of work, so they do not starve
     the rest of the machine; a thread that spun would (the kernel's real-time throttling still leaves the
     others 5 % of each core)."""
-    import threading
-
     me = threading.get_native_id()
     saved: SavedScheduling = []
     for tid in _thread_ids():

@@ -201,8 +201,9 @@ def build_parser(role: str) -> OneLineArgumentParser:
     )  # fmt: skip
     p.add_argument(
         "--steady-lag-quantile", type=quantile, default=STEADY_LAG_QUANTILE, metavar="Q",
-        help=f"read the peer's state of a steady lag, the Q quantile of the lags its newest state came at plus a "
-        f"period ({STEADY_LAG_QUANTILE:g}: a state a little late is not read late; 0: the newest, as it comes)",
+        help=f"read the peer's state of a steady lag, the Q quantile of the lags its newest state came at plus "
+        f"--steady-lag-margin ({STEADY_LAG_QUANTILE:g}: a state a little late is not read late; 0: the newest, as it "
+        "comes)",
     )  # fmt: skip
     p.add_argument(
         "--steady-lag-margin", type=int_in(0, 100), default=None, metavar="N",
