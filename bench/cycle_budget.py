@@ -44,18 +44,21 @@ def cpu_times() -> tuple[int, int]:
     return fields[7] if len(fields) > 7 else 0, sum(fields)
 
 
-def run_demo(tree: Path, rate: float, duration: float, delay_ms: float, out: Path) -> dict:
-    python = tree / ".venv" / "bin" / "python"
-    cmd = [str(python), "-m", "teleop", "demo", "--delay-ms", str(delay_ms), "--duration", str(duration),
-           "--rate", str(rate), "--out", str(out), "--no-plots"]  # fmt: skip
-    load_before = os.getloadavg()[0]
+def demo_in(tree: Path, args: list[str]) -> tuple[subprocess.CompletedProcess[str], float]:
+    """`teleop demo ARGS` from tree's .venv and code (run in tree, so a checkout sharing another's venv runs its
+    own code); the finished process and the steal time over it (% of the CPU time)."""
     steal0, total0 = cpu_times()
-    proc = subprocess.run(cmd, cwd=tree, capture_output=True, text=True)
+    proc = subprocess.run([str(tree / ".venv" / "bin" / "python"), "-m", "teleop", "demo", *args], cwd=tree,
+                          capture_output=True, text=True)  # fmt: skip
     steal1, total1 = cpu_times()
-    result: dict = {
-        "exit_code": proc.returncode, "load_avg_1min_before": load_before,
-        "steal_percent": round(100.0 * (steal1 - steal0) / max(total1 - total0, 1), 2),
-    }  # fmt: skip
+    return proc, round(100.0 * (steal1 - steal0) / max(total1 - total0, 1), 2)
+
+
+def run_demo(tree: Path, rate: float, duration: float, delay_ms: float, out: Path) -> dict:
+    load_before = os.getloadavg()[0]
+    proc, steal = demo_in(tree, ["--delay-ms", str(delay_ms), "--duration", str(duration), "--rate", str(rate),
+                                 "--out", str(out), "--no-plots"])  # fmt: skip
+    result: dict = {"exit_code": proc.returncode, "load_avg_1min_before": load_before, "steal_percent": steal}
     for role in ("master", "slave"):
         summary_path = out / f"{role}_summary.json"
         if not summary_path.exists():

@@ -23,13 +23,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
 from dataclasses import replace
 from pathlib import Path
 
-from cycle_budget import cpu_times  # bench/, beside this script
+from cycle_budget import demo_in  # bench/, beside this script
 
 from teleop.engine import simulate
 from teleop.overruns import Overruns
@@ -45,17 +44,11 @@ REPO = Path(__file__).resolve().parents[1]
 def run_demo(tree: Path, name: str, delay_ms: float, duration_s: float, run: Path) -> tuple[dict | None, dict]:
     """One `teleop demo` of scheme `name` from `tree` (its .venv, its code) into `run`: its metrics.json (None
     if it failed) and the steal time over it, or the failure."""
-    python = tree / ".venv" / "bin" / "python"
-    cmd = [str(python), "-m", "teleop", "demo", "--controller", name, "--delay-ms", str(delay_ms),
-           "--duration", str(duration_s), "--out", str(run), "--no-plots"]  # fmt: skip
-    steal0, total0 = cpu_times()
-    proc = subprocess.run(cmd, cwd=tree, capture_output=True, text=True)
-    steal1, total1 = cpu_times()
+    proc, steal = demo_in(tree, ["--controller", name, "--delay-ms", str(delay_ms), "--duration", str(duration_s),
+                                 "--out", str(run), "--no-plots"])  # fmt: skip
     if proc.returncode != 0 or not (run / "metrics.json").exists():
         return None, {"demo_exit_code": proc.returncode, "stderr": proc.stderr[-2000:]}
-    return json.loads((run / "metrics.json").read_text()), {
-        "steal_percent": round(100.0 * (steal1 - steal0) / max(total1 - total0, 1), 2)
-    }
+    return json.loads((run / "metrics.json").read_text()), {"steal_percent": steal}
 
 
 def compare(demo: dict, case: Scenario, sim: dict, overrun_draws: int) -> dict:
