@@ -30,10 +30,6 @@ FORCE_TYPES = {
 }  # fmt: skip
 
 
-def _clamp(value: int, limit: int) -> int:
-    return -limit if value < -limit else limit if value > limit else value
-
-
 @dataclass(frozen=True)
 class ForceSensor:
     """The drive object that carries the force sensor, in counts of `DriveScaling.force_resolution_n`: index and
@@ -150,10 +146,12 @@ class DriveScaling:
 
     # SI -> drive integers
     def position_counts(self, position_m: float) -> int:
-        return _clamp(round(position_m * self.increments_per_m), I32_MAX)
+        counts = round(position_m * self.increments_per_m)
+        return -I32_MAX if counts < -I32_MAX else I32_MAX if counts > I32_MAX else counts
 
     def velocity_counts(self, velocity_mps: float) -> int:
-        return _clamp(round(velocity_mps * self.increments_per_m), I32_MAX)
+        counts = round(velocity_mps * self.increments_per_m)
+        return -I32_MAX if counts < -I32_MAX else I32_MAX if counts > I32_MAX else counts
 
     def force_counts(self, force_n: float) -> int:
         """The force sensor's count for force_n (N), saturated at the range of its object's type."""

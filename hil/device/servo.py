@@ -59,9 +59,12 @@ class ServoAxis:
         """Advance the world by elapsed_s (s) with the latched torque held, in equal substeps."""
         if elapsed_s <= 0:
             return
-        n = max(1, int(elapsed_s / self.max_substep_s + 0.999999))
-        step = elapsed_s / n
         force = self.applied_force_n
+        if elapsed_s <= self.max_substep_s:  # one substep: every period of the offline engine
+            self.world.advance(force, elapsed_s)
+            return
+        n = int(elapsed_s / self.max_substep_s + 0.999999)
+        step = elapsed_s / n
         for _ in range(n):
             self.world.advance(force, step)
 
@@ -80,4 +83,5 @@ class ServoAxis:
     def latch(self, target_permille: int) -> None:
         """Latch a target torque (per mille of rated), saturated at the max torque."""
         limit = self.scaling.max_torque_permille
-        self.torque_permille = max(-limit, min(limit, int(target_permille)))
+        t = int(target_permille)
+        self.torque_permille = -limit if t < -limit else limit if t > limit else t
