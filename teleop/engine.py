@@ -66,6 +66,10 @@ ROW_COLUMNS = (
 # tracking, 0 in the slave's safe hold; passivity_j: the channel's observed energy (hil.analysis.passivity)
 TRACE_COLUMNS = (*ROW_COLUMNS, "passivity_j")
 NO_MODEL = (math.nan,) * 4
+# what each side's row holds in the loop, in order (the models are kept apart: an ImpedanceModel or None)
+MASTER_COLUMNS = ("x_m", "dx_m", "f_h", "u_m", "s_m", "x_s_delayed", "f_e_delayed")
+SLAVE_COLUMNS = ("x_s", "dx_s", "f_e", "u_s", "s_s", "e_p", "e_f", "x_m_delayed", "f_h_delayed", "hold_weight")
+MODEL_COLUMNS = {prefix: tuple(f"{prefix}_{q}" for q in ("m", "b", "k", "f0")) for prefix in ("target", "est")}
 
 
 @dataclass
@@ -82,10 +86,6 @@ def _worlds(sc: Scenario) -> tuple[DeviceHandWorld, RobotEnvironmentWorld]:
     )
 
 
-def _model(m: ImpedanceModel | None) -> tuple[float, float, float, float]:
-    return NO_MODEL if m is None else (m.mass_kg, m.damping_nspm, m.stiffness_npm, m.offset_n)
-
-
 def simulate(sc: Scenario, through_can: bool = False, outages: Sequence[tuple[float, float]] = ()) -> SimulationResult:
     """Run one scenario to its end (or to divergence) and compute its metrics.
 
@@ -100,7 +100,11 @@ def simulate(sc: Scenario, through_can: bool = False, outages: Sequence[tuple[fl
     delay_steps = int(round(sc.delay_ms * 1e-3 / dt))
     spans = [(int(round(a / dt)), int(round((a + d) / dt))) for a, d in outages]
     closers: list = []
-    rows: list[tuple[float, ...]] = []
+    # per period, each side's row (its MASTER_COLUMNS, SLAVE_COLUMNS) and the model it records
+    rows_m: list[tuple[float, ...]] = []
+    rows_s: list[tuple[float, ...]] = []
+    targets: list[ImpedanceModel | None] = []
+    estimates: list[ImpedanceModel | None] = []
     reason: str | None = None
     try:
         master_dev, slave_dev = _devices(sc, dt, through_can, closers)
@@ -113,6 +117,7 @@ def simulate(sc: Scenario, through_can: bool = False, outages: Sequence[tuple[fl
         runs_m, runs_s = (sc.overruns.schedule(steps, sc.seed, side) for side in (0, 1))
         row_m: tuple[float, ...] = ()
         row_s: tuple[float, ...] = ()
+        target_m = estimate_s = None
         for k in range(steps):
             sd, estimate, _ = to_master.receive(k)
             if estimate is not None:
@@ -124,13 +129,14 @@ def simulate(sc: Scenario, through_can: bool = False, outages: Sequence[tuple[fl
                 master_dev.write(ms.u_n)
                 cm = ms.command
                 to_slave.send(k, MasterSample(xm, vm, fh, cm.wave), ms.report)
-                row_m = (xm, vm, fh, cm.u_n, cm.s, sd.x_s, sd.f_e, *_model(cm.target))
+                row_m = (xm, vm, fh, cm.u_n, cm.s, sd.x_s, sd.f_e)
+                target_m = cm.target
             else:
                 master_dev.hold()
                 to_slave.skip(k)
-            md, target, age = to_slave.receive(k)
-            if target is not None:
-                md = md._replace(target=target)
+            md, reported, age = to_slave.receive(k)
+            if reported is not None:
+                md = md._replace(target=reported)
             if runs_s[k]:
                 fb = slave_dev.read()
                 xs, vs, fe = fb.position_m, fb.velocity_mps, fb.force_n
@@ -138,16 +144,16 @@ def simulate(sc: Scenario, through_can: bool = False, outages: Sequence[tuple[fl
                 slave_dev.write(ss.u_n)
                 cs = ss.command
                 to_master.send(k, SlaveSample(xs, vs, fe, cs.wave), ss.report)
-                row_s = (xs, vs, fe, cs.u_n, cs.s, md.x_m - xs, md.f_h - fe, md.x_m, md.f_h,
-                         *_model(ss.estimate), slave.hold.weight)  # fmt: skip
+                row_s = (xs, vs, fe, cs.u_n, cs.s, md.x_m - xs, md.f_h - fe, md.x_m, md.f_h, slave.hold.weight)
+                estimate_s = ss.estimate
             else:
                 slave_dev.hold()
                 to_master.skip(k)
-            xm, vm, fh, um, s_m, xsd, fed, *target_m = row_m
-            xs, vs, fe, us, s_s, ep, ef, xmd, fhd, *est_s = row_s
-            rows.append((k * dt, xm, vm, fh, xs, vs, fe, um, us, s_m, s_s, ep, ef, xmd, fhd, xsd, fed, *target_m,
-                         *est_s))  # fmt: skip
-            if not (abs(xm) < 1e3 and abs(xs) < 1e3):
+            rows_m.append(row_m)
+            rows_s.append(row_s)
+            targets.append(target_m)
+            estimates.append(estimate_s)
+            if not (abs(row_m[0]) < 1e3 and abs(row_s[0]) < 1e3):
                 reason = "position diverged beyond 1000 m"
                 break
     except (FloatingPointError, OverflowError) as exc:
@@ -155,7 +161,7 @@ def simulate(sc: Scenario, through_can: bool = False, outages: Sequence[tuple[fl
     finally:
         for close in reversed(closers):
             close()
-    trace = _columns(rows)
+    trace = _columns(dt, rows_m, rows_s, targets, estimates)
     metrics = compute_metrics(sc, trace, reason)
     return SimulationResult(sc, trace, metrics)
 
@@ -181,9 +187,25 @@ def _devices(sc: Scenario, dt: float, through_can: bool, closers: list) -> tuple
     return devices[0], devices[1]
 
 
-def _columns(rows: list[tuple[float, ...]]) -> dict[str, np.ndarray]:
-    matrix = np.asarray(rows, dtype=np.float64).reshape(-1, len(ROW_COLUMNS))
-    trace = {name: matrix[:, i] for i, name in enumerate(ROW_COLUMNS)}
+def _columns(
+    dt: float,
+    rows_m: list[tuple[float, ...]],
+    rows_s: list[tuple[float, ...]],
+    targets: list[ImpedanceModel | None],
+    estimates: list[ImpedanceModel | None],
+) -> dict[str, np.ndarray]:
+    """The trace's columns (ROW_COLUMNS, then passivity_j) from each period's rows of both sides."""
+    parts = {
+        MASTER_COLUMNS: rows_m,
+        SLAVE_COLUMNS: rows_s,
+        MODEL_COLUMNS["target"]: [NO_MODEL if m is None else m for m in targets],
+        MODEL_COLUMNS["est"]: [NO_MODEL if m is None else m for m in estimates],
+    }
+    columns = {"t": np.arange(len(rows_m)) * dt}
+    for names, rows in parts.items():
+        matrix = np.asarray(rows, dtype=np.float64).reshape(-1, len(names))
+        columns.update((name, matrix[:, i]) for i, name in enumerate(names))
+    trace = {name: columns[name] for name in ROW_COLUMNS}
     trace["passivity_j"] = channel_energy(trace["t"], trace["f_h"], trace["dx_m"], trace["f_e"], trace["dx_s"])
     return trace
 
