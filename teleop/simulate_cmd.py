@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 import tomllib
 from pathlib import Path
@@ -115,23 +116,27 @@ def check_offline_length(sc: Scenario) -> None:
 
 def write_run(result: SimulationResult, out_dir: Path, plots: bool = True) -> None:
     """Trace (Arrow stream), metrics.json, scenario.json, the Rerun recording and the figures."""
-    # pyarrow, rerun: imported here, not for the parser (`teleop simulate --help` answers at once)
-    from hil.record.trace import TraceWriter
+    from teleop.view_writer import write_views
+
+    write_data(result, out_dir)
+    write_views(result.trace, out_dir, run_title(result.scenario), plots)
+
+
+def write_data(result: SimulationResult, out_dir: Path) -> None:
+    """Trace (Arrow stream), metrics.json and scenario.json."""
+    from hil.record.trace import TraceWriter  # pyarrow: imported here, not for the parser
     from teleop.engine import TRACE_COLUMNS
-    from teleop.recording import write_simulation_recording
 
     with TraceWriter(out_dir / "trace.arrows", TRACE_COLUMNS) as w:
         w.write_columns(result.trace)
-    write_simulation_recording(out_dir / "recording.rrd", out_dir.name, result.trace)
     write_json(out_dir / "metrics.json", result.metrics)
     (out_dir / "scenario.json").write_text(json.dumps(result.scenario.record(), indent=2) + "\n")
-    if plots:
-        from teleop.plots import run_figures  # matplotlib (half a second): only for the figures
 
-        sc = result.scenario
-        timing = "paper timing" if sc.paper else f"{1 / sc.control_period_s:g} Hz"
-        title = f"{sc.controller}, T = {sc.delay_ms:g} ms, {timing}"
-        run_figures(result.trace, out_dir, title)
+
+def run_title(sc: Scenario) -> str:
+    """The figures' title: scheme, delay, timing."""
+    timing = "paper timing" if sc.paper else f"{1 / sc.control_period_s:g} Hz"
+    return f"{sc.controller}, T = {sc.delay_ms:g} ms, {timing}"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -143,11 +148,18 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     from teleop.engine import simulate  # numpy, python-can: imported here, not for the parser
+    from teleop.view_writer import ViewWriter, ViewWriterError
 
-    t0 = time.perf_counter()
-    result = simulate(sc)
-    wall = time.perf_counter() - t0
-    write_run(result, out_dir, plots=not args.no_plots)
+    with ViewWriter(out_dir, run_title(sc), plots=not args.no_plots) as views:  # its imports run beside the engine
+        t0 = time.perf_counter()
+        result = simulate(sc)
+        wall = time.perf_counter() - t0
+        write_data(result, out_dir)
+        try:
+            views.finish()
+        except ViewWriterError as exc:
+            sys.stderr.write(f"teleop simulate: error: {exc}\n")
+            return 1
     print(f"teleop simulate: {sc.duration_s:g} s simulated in {wall:.2f} s -> {out_dir}")
     print(summary_table(result.metrics))
     return 0

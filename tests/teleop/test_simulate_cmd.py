@@ -2,13 +2,16 @@
 
 import argparse
 import json
+import os
 import subprocess
 import sys
+from collections import Counter
 
 import pytest
+import rerun.chunk as rrc
 
 from hil.record.trace import read_trace
-from tests.teleop.figures import assert_png_of_a_run_figure, assert_run_figures, capture
+from tests.teleop.figures import assert_png_of_a_run_figure
 
 
 def teleop(*args, cwd=None):
@@ -33,27 +36,38 @@ def test_writes_trace_metrics_and_figures(tmp_path):
     assert {"t", "x_m", "dx_m", "f_h", "x_s", "dx_s", "f_e", "u_m", "u_s", "s_m", "s_s", "e_p", "e_f"} <= set(trace)
     for png in ("positions_forces.png", "errors.png", "control.png"):
         assert_png_of_a_run_figure(out / png)
+    rows = Counter()
+    for chunk in rrc.RrdReader(str(out / "recording.rrd")).stream():
+        rows[str(chunk.entity_path)] += chunk.num_rows
+    assert rows["/master/x_m"] == rows["/slave/f_e"] == 3000, rows
 
 
-def test_figures_plot_the_trace(tmp_path, monkeypatch):
-    """The same command in this process, its figures kept: each panel plots its trace columns."""
-    from teleop.cli import main
-
-    figures = capture(monkeypatch)
+def test_a_failed_view_writer_is_one_line_and_exit_1(tmp_path):
+    """The views cannot be written (recording.rrd is a directory here): the data files are, and the command
+    says so in one line."""
     out = tmp_path / "run"
-    assert main(["simulate", "--delay-ms", "100", "--duration", "3", "--out", str(out)]) == 0
-    assert_run_figures(figures, read_trace(out / "trace.arrows"))
-
-
-def test_no_plots_does_not_need_matplotlib(tmp_path, monkeypatch):
-    """--no-plots writes no figure and never imports matplotlib (here it cannot be imported)."""
-    from teleop.cli import main
-
-    monkeypatch.setitem(sys.modules, "matplotlib", None)  # `import matplotlib` raises ImportError
-    monkeypatch.delitem(sys.modules, "teleop.plots", raising=False)
-    out = tmp_path / "run"
-    assert main(["simulate", "--duration", "1.5", "--out", str(out), "--no-plots"]) == 0
+    (out / "recording.rrd").mkdir(parents=True)
+    r = teleop("simulate", "--duration", "1.5", "--out", str(out), "--no-plots")
+    assert r.returncode == 1
     assert (out / "metrics.json").is_file() and (out / "trace.arrows").is_file()
+    lines = r.stderr.strip().splitlines()  # the writer's reason, then the command's (between them, Rerun's log)
+    assert "Traceback" not in r.stderr, r.stderr
+    assert "cannot write the views" in lines[0] and "recording.rrd" in lines[0]
+    assert lines[-1].startswith("teleop simulate: error: the recording and the figures were not written")
+
+
+def test_no_plots_does_not_need_matplotlib(tmp_path):
+    """--no-plots writes no figure and never imports matplotlib, in the command or its view writer: here
+    `import matplotlib` raises ImportError."""
+    shim = tmp_path / "shim" / "matplotlib"
+    shim.mkdir(parents=True)
+    (shim / "__init__.py").write_text("raise ImportError('matplotlib is not installed here')\n")
+    out = tmp_path / "run"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(shim.parent), os.environ.get("PYTHONPATH", "")])}
+    r = subprocess.run([sys.executable, "-m", "teleop", "simulate", "--duration", "1.5", "--out", str(out),
+                        "--no-plots"], capture_output=True, text=True, timeout=120, env=env)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert (out / "metrics.json").is_file() and (out / "trace.arrows").is_file() and (out / "recording.rrd").is_file()
     assert not list(out.glob("*.png"))
 
 
