@@ -34,19 +34,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import can
 import numpy as np
 
 from hil.analysis.metrics import effort_metrics, instability, limit_cycle, saturation_metrics, tracking_metrics
 from hil.analysis.passivity import channel_energy, passivity_metrics
 from hil.analysis.unknown_environment import unknown_environment_metrics
-from hil.can402.client import DriveClient
-from hil.can402.host import EmulatedDrive
 from hil.control.scheme import MASTER_AT_REST, SLAVE_AT_REST, ImpedanceModel, MasterSample, SlaveSample
-from hil.device.cia402 import Cia402Device
 from hil.device.plant import IdealPlant, SampledPlant
 from hil.device.protocol import Device
-from hil.device.servo import ServoAxis
 from hil.plant.device_hand import DeviceHandWorld
 from hil.plant.operator import make_profile
 from hil.plant.robot_environment import RobotEnvironmentWorld
@@ -174,6 +169,13 @@ def _devices(sc: Scenario, dt: float, through_can: bool, closers: list) -> tuple
     sides = (("master", master_world, sc.master_drive, sc.seed), ("slave", slave_world, sc.slave_drive, sc.seed + 1))
     if not through_can:
         return tuple(SampledPlant(w, scaling, dt, sc.force_noise_std_n, seed) for _, w, scaling, seed in sides)
+    import can  # python-can and the CiA 402 stack: for this timing only
+
+    from hil.can402.client import DriveClient
+    from hil.can402.host import EmulatedDrive
+    from hil.device.cia402 import Cia402Device
+    from hil.device.servo import ServoAxis
+
     devices = []
     for name, world, scaling, seed in sides:
         channel = f"engine-{name}-{id(world):x}"

@@ -1,6 +1,8 @@
 """The offline engine reproduces the paper (idealised timing) and stays within targets when sampled."""
 
 import random
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -132,3 +134,12 @@ def test_divergence_is_reported_not_raised():
     assert result.metrics["stable"] is False
     assert "diverged" in result.metrics["unstable_reason"]
     assert result.trace["t"].size < 300
+
+
+def test_the_default_timing_imports_no_can_stack():
+    """`teleop simulate` starts faster without python-can and the CiA 402 stack, which only through_can needs."""
+    code = (
+        "import sys, teleop.engine; print(sorted(m for m in sys.modules if m.split('.')[0] == 'can' or 'can402' in m))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60).stdout
+    assert out.strip() == "[]"
