@@ -91,14 +91,17 @@ class MasterController:
         self.target = p.target if self._adapter is None else self._adapter.target.impedance
         self.target_offset_n = 0.0
         self._shift = 0.0  # added to the bracket of eq. (13) when the target changes
+        self._render()
 
     @property
     def target_model(self) -> ImpedanceModel | None:
         """The adapted target as sent to the slave (for its eq. 22), or None with adaptation off."""
-        if self._adapter is None:
-            return None
+        return None if self._adapter is None else self.rendered
+
+    def _render(self) -> None:
+        """`rendered`: the impedance the master renders, the target with its offset (set when they change)."""
         t = self.target
-        return ImpedanceModel(t.mass_kg, t.damping_nspm, t.stiffness_npm, self.target_offset_n)
+        self.rendered = ImpedanceModel(t.mass_kg, t.damping_nspm, t.stiffness_npm, self.target_offset_n)
 
     def _bracket(self, x: float) -> float:
         """B x + K int x dt - int (f_h - f_0) dt of eq. (13) (N s), with the target of the moment."""
@@ -115,6 +118,7 @@ class MasterController:
         before = self._bracket(x) / self.target.mass_kg
         self.target, self.target_offset_n = target.impedance, target.offset_n
         self._shift += before * self.target.mass_kg - self._bracket(x)
+        self._render()
 
     def sliding_variable(self, x: float, v: float, f_h: float, dt_s: float | None = None) -> float:
         """Eq. (13) at this sample, advancing the integrals over dt_s (s) since the previous sample
@@ -160,8 +164,7 @@ class MasterController:
     def step(self, inp: MasterInput) -> Command:
         """One control period (the law of `hil.control.scheme.MasterLaw`)."""
         c = self.terms(inp.x_m, inp.dx_m, inp.f_h, inp.dt_s, slave=inp.slave)
-        t = self.target
-        rendered = ImpedanceModel(t.mass_kg, t.damping_nspm, t.stiffness_npm, self.target_offset_n)
+        rendered = self.rendered
         return Command(c.u_n, c.s, 0.0, rendered, None if self._adapter is None else rendered)
 
     def terms(
