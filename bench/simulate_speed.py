@@ -1,9 +1,10 @@
 """Speed of the offline engine: a 20 s run at 1 kHz (default timing) and with the paper's timing, in-process.
 
-Prints JSON: for each case the wall and CPU time (s, best of --repeat) inside the process and the speed-up
-over real time; `teleop simulate` as a whole process (imports, engine, trace, metrics, figures, recording;
-and with --no-plots). --baseline DIR runs the same measurements with the project checked out in DIR (its
-own .venv) in the same run, alternating with this tree, so a speed-up is measured under the same load.
+Prints JSON: for each case the wall and CPU time (s, best over --repeat rounds) inside the process and the
+speed-up over real time; `teleop simulate` as a whole process (imports, engine, trace, metrics, figures,
+recording; and with --no-plots); the steal time over the bench. --baseline DIR runs the same measurements
+with the project checked out in DIR (its own .venv) in the same run, one round of each tree in turn, so a
+speed-up is measured under the same load.
 Target: in-process >= 100x real time at 1 kHz; `teleop simulate` as a whole process >= 30x for 20 s.
 Run: .venv/bin/python bench/simulate_speed.py [--repeat 3] [--baseline /path/to/old/tree]
 """
@@ -18,6 +19,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from cycle_budget import cpu_times  # bench/, beside this script
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -65,18 +68,38 @@ def whole_process(tree: Path, duration_s: float, repeat: int, extra: list[str]) 
     return {"wall_s_best": round(min(walls), 3), "speedup_vs_real_time": round(duration_s / min(walls), 1)}
 
 
-def measure(tree: Path, duration_s: float, repeat: int) -> dict:
-    """Every figure for tree: in-process in a child interpreter of its venv, then the whole command."""
+def measure(tree: Path, duration_s: float) -> dict:
+    """One of each figure for tree: in-process (best of 2) in a child interpreter of its venv, then the whole
+    command."""
     child = subprocess.run(
         [str(tree / ".venv" / "bin" / "python"), str(Path(__file__).resolve()), "--child", "--duration",
-         str(duration_s), "--repeat", str(repeat)],
+         str(duration_s), "--repeat", "2"],
         cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)}, check=True, capture_output=True, text=True,
     )  # fmt: skip
     return {
         "in_process": json.loads(child.stdout),
-        "teleop_simulate": whole_process(tree, duration_s, repeat, []),
-        "teleop_simulate_no_plots": whole_process(tree, duration_s, repeat, ["--no-plots"]),
+        "teleop_simulate": whole_process(tree, duration_s, 1, []),
+        "teleop_simulate_no_plots": whole_process(tree, duration_s, 1, ["--no-plots"]),
     }
+
+
+def best(runs: list[dict]) -> dict:
+    """The best (smallest) time of each figure over the rounds, with the speed-ups it gives."""
+    out: dict = {"in_process": {}}
+    for case in runs[0]["in_process"]:
+        figures = [r["in_process"][case] for r in runs]
+        wall, cpu = min(f["wall_s_best"] for f in figures), min(f["cpu_s_best"] for f in figures)
+        out["in_process"][case] = {
+            "wall_s_best": wall, "cpu_s_best": cpu, "cpu_s_all": [f["cpu_s_best"] for f in figures],
+            "steps": figures[0]["steps"],
+            "speedup_vs_real_time_wall": round(runs[0]["duration_s"] / wall, 1),
+            "speedup_vs_real_time_cpu": round(runs[0]["duration_s"] / cpu, 1),
+        }  # fmt: skip
+    for name in ("teleop_simulate", "teleop_simulate_no_plots"):
+        walls = [r[name]["wall_s_best"] for r in runs]
+        out[name] = {"wall_s_best": min(walls), "wall_s_all": walls,
+                     "speedup_vs_real_time": round(runs[0]["duration_s"] / min(walls), 1)}  # fmt: skip
+    return out
 
 
 def main() -> None:
@@ -91,11 +114,22 @@ def main() -> None:
         return
     out: dict = {"duration_s": args.duration, "cpu_count": os.cpu_count(), "load_avg_1min": os.getloadavg()[0]}
     trees = ([("baseline", Path(args.baseline).resolve())] if args.baseline else []) + [("this", REPO)]
+    runs: dict[str, list[dict]] = {name: [] for name, _ in trees}
+    steal0, total0 = cpu_times()
+    for _ in range(args.repeat):  # the trees alternate, so that a change of the host's load hits both
+        for name, tree in trees:
+            runs[name].append({"duration_s": args.duration, **measure(tree, args.duration)})
+    steal1, total1 = cpu_times()
     for name, tree in trees:
-        out[name] = {"path": str(tree), **measure(tree, args.duration, args.repeat)}
+        out[name] = {"path": str(tree), **best(runs[name])}
     if args.baseline:
         base, this = out["baseline"]["in_process"], out["this"]["in_process"]
         out["in_process_speedup_cpu"] = {k: round(base[k]["cpu_s_best"] / this[k]["cpu_s_best"], 2) for k in this}
+        out["whole_process_speedup"] = {
+            k: round(out["baseline"][k]["wall_s_best"] / out["this"][k]["wall_s_best"], 2)
+            for k in ("teleop_simulate", "teleop_simulate_no_plots")
+        }
+    out["steal_percent"] = round(100.0 * (steal1 - steal0) / max(total1 - total0, 1), 2)
     out["load_avg_1min_after"] = os.getloadavg()[0]
     json.dump(out, sys.stdout, indent=2)
     print()
