@@ -48,6 +48,7 @@ class ViewWriter:
 
     @property
     def pid(self) -> int:
+        """The writer's process id."""
         return self._proc.pid
 
     @property
