@@ -4,10 +4,12 @@ A sample sent in period j arrives in period j + delay_periods, unless j falls in
 is lost). A side sees the newest sample that has arrived and the newest report (sent on the same
 channel, sparsely), and how many periods ago the newest sample arrived. Before t = 0 the link was up
 and the sender at rest: until the first real sample arrives, the at-rest sample arrives every period.
+A line holds the last delay_periods + 1 periods only: periods are sent and received in order.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from typing import Generic, TypeVar
 
@@ -24,7 +26,9 @@ class DelayLine(Generic[S, R]):
             raise ValueError(f"delay_periods must be >= 0, got {delay_periods}")
         self.delay_periods = delay_periods
         self._outages = tuple(outages)
-        self._samples: list[S | None] = []
+        # the periods still to arrive and the one arriving now (None: lost or skipped)
+        self._samples: deque[S | None] = deque(maxlen=delay_periods + 1)
+        self._sent = 0  # periods sent so far
         self._reports: dict[int, R] = {}
         self._newest = at_rest
         self._report: R | None = None
@@ -38,15 +42,19 @@ class DelayLine(Generic[S, R]):
         """Send in period k (periods are sent in order, one sample each)."""
         if self._outages and self._is_lost(k):
             self.lost += 1
-            self._samples.append(None)
+            self._append(None)
             return
-        self._samples.append(sample)
+        self._append(sample)
         if report is not None:
             self._reports[k] = report
 
     def skip(self, k: int) -> None:
         """Send nothing in period k (the sender missed its deadline): the receiver keeps the newest sample."""
-        self._samples.append(None)
+        self._append(None)
+
+    def _append(self, sample: S | None) -> None:
+        self._samples.append(sample)
+        self._sent += 1
 
     def receive(self, k: int) -> tuple[S, R | None, int]:
         """What has arrived by period k: the newest sample, the newest report (None: none yet) and the
@@ -55,7 +63,10 @@ class DelayLine(Generic[S, R]):
         if j < 0:
             self._arrived_k = k
         else:
-            sample = self._samples[j]
+            i = j - (self._sent - len(self._samples))  # its place among the periods held
+            if i < 0:
+                raise ValueError(f"period {j} is no longer held: receive the periods in order")
+            sample = self._samples[i]
             if sample is not None:
                 self._newest = sample
                 self._arrived_k = k

@@ -36,3 +36,14 @@ def test_an_outage_loses_samples_and_reports_and_the_age_grows():
 def test_a_negative_delay_is_refused():
     with pytest.raises(ValueError, match="delay_periods"):
         DelayLine(-1, 0)
+
+
+def test_it_holds_only_the_periods_still_to_arrive():
+    """A long run keeps delay_periods + 1 periods, not its whole history: a period that has arrived and been
+    passed is gone, and asking for it again is an error, not a wrong sample."""
+    line: DelayLine[int, str] = DelayLine(2, -1)
+    for k in range(10):
+        line.send(k, k)
+        assert line.receive(k)[0] == max(-1, k - 2)
+    with pytest.raises(ValueError, match="period 5 is no longer held"):
+        line.receive(7)
