@@ -147,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
         out_dir = new_run_dir(args.out, "sim")
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    from teleop.engine import simulate  # numpy, python-can: imported here, not for the parser
+    from teleop.engine import simulate  # numpy: imported here, not for the parser
     from teleop.view_writer import ViewWriter, ViewWriterError
 
     with ViewWriter(out_dir, run_title(sc), plots=not args.no_plots) as views:  # its imports run beside the engine
@@ -155,11 +155,13 @@ def run(args: argparse.Namespace) -> int:
         result = simulate(sc)
         wall = time.perf_counter() - t0
         write_data(result, out_dir)
+        metrics = result.metrics
+        del result  # the trace is the writer's to read from its file now: not held by both processes
         try:
             views.finish()
         except ViewWriterError as exc:
             sys.stderr.write(f"teleop simulate: error: {exc}\n")
             return 1
     print(f"teleop simulate: {sc.duration_s:g} s simulated in {wall:.2f} s -> {out_dir}")
-    print(summary_table(result.metrics))
+    print(summary_table(metrics))
     return 0
