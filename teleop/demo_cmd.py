@@ -28,7 +28,7 @@ from typing import Any
 from hil.cli_errors import UsageError, int_in, positive_float, quantile, rerun_url
 from hil.config import to_toml
 from hil.net.steady_lag import STEADY_LAG_QUANTILE
-from hil.runtime.scheduling import RT_PRIORITY
+from hil.runtime.scheduling import RT_PRIORITY, helper_priority
 from teleop.child import popen_options
 from teleop.rundir import InUse, new_run_dir, summary_table, write_json, writing
 from teleop.scenario import Scenario
@@ -258,12 +258,12 @@ def run_processes(
 
     With tls_dir the stations use mutual TLS and access control (`secured_station_args`) on the tcp/
     addresses of the topology; the proxy forwards the TLS bytes unchanged. netem_rt_priority: the proxy's
-    `--rt-priority` (0: off; None: rt_priority - 1, the priority of the stations' threads besides their control
+    `--rt-priority` (0: off; None: `helper_priority(rt_priority)`, that of the stations' threads besides their control
     threads, which would otherwise leave the proxy waiting); rt_priority: the stations' (0: off);
     steady_lag_quantile, steady_lag_margin: the stations' `--steady-lag-quantile` (0: they read the newest state)
     and `--steady-lag-margin` (None: their default, 1 ms of periods)."""
     if netem_rt_priority is None:
-        netem_rt_priority = max(0, rt_priority - 1)
+        netem_rt_priority = helper_priority(rt_priority)
     procs = Processes(run_dir)
     wrap = topo.wrappers
     prefix = f"teleop/{run_dir.name}".replace(" ", "_")

@@ -29,7 +29,7 @@ from typing import Protocol
 
 import numpy as np
 
-from hil.runtime.scheduling import raise_other_threads, restore_threads, try_sched_fifo
+from hil.runtime.scheduling import helper_priority, raise_other_threads, restore_threads, try_sched_fifo
 
 PR_SET_TIMERSLACK = 29
 M_ARENA_MAX = -8  # glibc mallopt parameter
@@ -144,11 +144,11 @@ class CycleLoop:
         )
         helpers = []
         if self.realtime and self.raise_helpers and self.fifo_priority is not None:
-            helper_priority = max(1, self.fifo_priority - 1)
-            helpers = raise_other_threads(helper_priority)
+            helpers_at = helper_priority(self.fifo_priority)
+            helpers = raise_other_threads(helpers_at)
             self.helpers_raised = len(helpers)
             if helpers:
-                self.sched += f", {len(helpers)} other threads SCHED_FIFO {helper_priority}"
+                self.sched += f", {len(helpers)} other threads SCHED_FIFO {helpers_at}"
         old_switch = sys.getswitchinterval()
         if self.switch_interval_s is not None:
             sys.setswitchinterval(self.switch_interval_s)

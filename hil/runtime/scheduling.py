@@ -18,6 +18,12 @@ def try_sched_fifo(priority: int) -> tuple[bool, str]:
     return True, f"SCHED_FIFO {priority}"
 
 
+def helper_priority(priority: int) -> int:
+    """The SCHED_FIFO priority of the threads that serve a control thread at `priority` (a station's other
+    threads, the demo's netem proxy): one below it, at least 1; 0 (normal scheduling) for a priority of 0."""
+    return max(1, priority - 1) if priority > 0 else 0
+
+
 SavedScheduling = list[tuple[int, int, os.sched_param]]  # (thread id, policy, parameters) before a change
 
 

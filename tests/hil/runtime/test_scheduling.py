@@ -8,7 +8,7 @@ import threading
 import pytest
 
 from hil.net.zenoh_session import open_session
-from hil.runtime.scheduling import raise_other_threads, restore_threads
+from hil.runtime.scheduling import helper_priority, raise_other_threads, restore_threads
 from tests.netem.helpers import free_port
 from tests.scheduling import fifo_allowed
 
@@ -66,3 +66,7 @@ def test_zenohs_own_threads_are_raised_too() -> None:
                    if os.path.exists(f"/proc/self/task/{tid}"))  # fmt: skip
     finally:
         session.close()
+
+
+def test_the_helpers_run_one_priority_below_at_least_1_and_not_at_all_without_sched_fifo():
+    assert [helper_priority(p) for p in (0, 1, 2, 50, 99)] == [0, 1, 1, 49, 98]
