@@ -58,10 +58,7 @@ class ViewWriter:
 
     def finish(self) -> None:
         """Order the views written from out_dir/trace.arrows and wait for them; ViewWriterError if it failed."""
-        try:
-            self._proc.communicate(WRITE)
-        except BrokenPipeError:  # it ended already: its exit code says how
-            self._proc.wait()
+        self._proc.communicate(WRITE)  # a writer that ended already: communicate ignores the broken pipe
         if self._proc.returncode != 0:
             raise ViewWriterError(
                 f"the recording and the figures were not written (the view writer's exit code: {self._proc.returncode})"
