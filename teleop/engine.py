@@ -42,6 +42,7 @@ from hil.analysis.unknown_environment import unknown_environment_metrics
 from hil.control.scheme import MASTER_AT_REST, SLAVE_AT_REST, ImpedanceModel, MasterSample, SlaveSample
 from hil.device.plant import IdealPlant, SampledPlant
 from hil.device.protocol import Device
+from hil.device.servo import ServoAxis
 from hil.plant.device_hand import DeviceHandWorld
 from hil.plant.operator import make_profile
 from hil.plant.robot_environment import RobotEnvironmentWorld
@@ -174,7 +175,6 @@ def _devices(sc: Scenario, dt: float, through_can: bool, closers: list) -> tuple
     from hil.can402.client import DriveClient
     from hil.can402.host import EmulatedDrive
     from hil.device.cia402 import Cia402Device
-    from hil.device.servo import ServoAxis
 
     devices = []
     for name, world, scaling, seed in sides:
