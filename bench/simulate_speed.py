@@ -54,18 +54,15 @@ def in_process(duration_s: float, repeat: int) -> dict:
     return out
 
 
-def whole_process(tree: Path, duration_s: float, repeat: int, extra: list[str]) -> dict:
-    """Wall time (s, best of repeat) of `teleop simulate` run as a user runs it, from tree's venv; `-m` from
-    tree puts tree first on the path, so a checkout that shares another's venv runs its own code."""
-    walls = []
-    for _ in range(repeat):
-        with tempfile.TemporaryDirectory() as tmp:
-            cmd = [str(tree / ".venv" / "bin" / "python"), "-m", "teleop", "simulate", "--duration", str(duration_s),
-                   "--out", str(Path(tmp) / "run"), *extra]  # fmt: skip
-            t0 = time.perf_counter()
-            subprocess.run(cmd, cwd=tree, check=True, capture_output=True)
-            walls.append(time.perf_counter() - t0)
-    return {"wall_s_best": round(min(walls), 3), "speedup_vs_real_time": round(duration_s / min(walls), 1)}
+def whole_process(tree: Path, duration_s: float, extra: list[str]) -> float:
+    """Wall time (s) of one `teleop simulate` run as a user runs it, from tree's venv; `-m` from tree puts tree
+    first on the path, so a checkout that shares another's venv runs its own code."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [str(tree / ".venv" / "bin" / "python"), "-m", "teleop", "simulate", "--duration", str(duration_s),
+               "--out", str(Path(tmp) / "run"), *extra]  # fmt: skip
+        t0 = time.perf_counter()
+        subprocess.run(cmd, cwd=tree, check=True, capture_output=True)
+        return round(time.perf_counter() - t0, 3)
 
 
 def measure(tree: Path, duration_s: float) -> dict:
@@ -78,8 +75,8 @@ def measure(tree: Path, duration_s: float) -> dict:
     )  # fmt: skip
     return {
         "in_process": json.loads(child.stdout),
-        "teleop_simulate": whole_process(tree, duration_s, 1, []),
-        "teleop_simulate_no_plots": whole_process(tree, duration_s, 1, ["--no-plots"]),
+        "teleop_simulate": whole_process(tree, duration_s, []),
+        "teleop_simulate_no_plots": whole_process(tree, duration_s, ["--no-plots"]),
     }
 
 
@@ -96,7 +93,7 @@ def best(runs: list[dict]) -> dict:
             "speedup_vs_real_time_cpu": round(runs[0]["duration_s"] / cpu, 1),
         }  # fmt: skip
     for name in ("teleop_simulate", "teleop_simulate_no_plots"):
-        walls = [r[name]["wall_s_best"] for r in runs]
+        walls = [r[name] for r in runs]
         out[name] = {"wall_s_best": min(walls), "wall_s_all": walls,
                      "speedup_vs_real_time": round(runs[0]["duration_s"] / min(walls), 1)}  # fmt: skip
     return out
