@@ -192,7 +192,6 @@ class Cia402Drive:
         self._physics_s: float | None = None
         self._substep_ticks = max(1, int(axis.max_substep_s / TIME_QUANTUM_S))
         self._substep_s = self._substep_ticks * TIME_QUANTUM_S
-        self._pieces = [(1 << i, (1 << i) * TIME_QUANTUM_S) for i in range(self._substep_ticks.bit_length())]
         self._fault_since_s = 0.0
         self._limited = False
         self.frame_counts: dict[str, int] = dict.fromkeys(FRAME_OUTCOMES, 0)
@@ -474,8 +473,9 @@ class Cia402Drive:
 
         Deterministic: by exactly nominal_period_s per SYNC (as the offline engine does). Real time:
         by the elapsed time in whole TIME_QUANTUM_S (the remainder is carried to the next settle, so
-        the world never drifts), as full substeps of max_substep_s plus binary pieces of the quantum:
-        a handful of distinct step lengths, so the plant's per-step discretisation stays cached.
+        the world never drifts), as full substeps of max_substep_s and one step of the ticks left. At a
+        steady rate that is one or two steps a SYNC, of a few distinct lengths (whole quanta), so the
+        plant's per-step discretisation stays cached.
         """
         if self._physics_s is None:
             if self._seen_sync:
@@ -494,9 +494,8 @@ class Cia402Drive:
         advance = self.axis.advance
         for _ in range(full):
             advance(self._substep_s)
-        for bit, piece_s in self._pieces:
-            if rest & bit:
-                advance(piece_s)
+        if rest:
+            advance(rest * TIME_QUANTUM_S)
 
     def _torque_allowed(self) -> bool:
         """Torque on: following the target in operation enabled, braking in quick stop active (CST)."""

@@ -99,7 +99,10 @@ def test_real_time_drive_advances_by_elapsed_time_in_substeps() -> None:
             elapsed = drive.node._physics_s - start
         finally:
             bus.shutdown()
-    assert len(world.steps) >= 30 and max(world.steps) <= 1e-3
+    # one settle: whole substeps of 1 ms, then one step of the 10 us quanta left
+    full = int(elapsed / 1e-3 + 1e-9)
+    assert full >= 30 and world.steps[:full] == [1e-3] * full
+    assert len(world.steps) == full + (elapsed - full * 1e-3 > 1e-9)
     assert sum(world.steps) == pytest.approx(elapsed, rel=1e-9)
     assert base.world.time_s == pytest.approx(elapsed, rel=1e-9)
 
