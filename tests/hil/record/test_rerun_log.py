@@ -69,6 +69,8 @@ def saved(path: Path, min_rows: float) -> bool:
     return all(e in rows for e in ENTITIES) and rows["/master/x_m"] > min_rows
 
 
+# the server's --save writes the stream as it comes, without the footer of a file written whole: its reader says so
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
 def test_both_stations_stream_one_decimated_recording_to_a_viewer(launcher, tmp_path):
     rerun = Path(sys.executable).with_name("rerun")
     if not rerun.exists() and shutil.which("rerun") is None:
