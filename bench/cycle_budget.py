@@ -44,14 +44,19 @@ def cpu_times() -> tuple[int, int]:
     return fields[7] if len(fields) > 7 else 0, sum(fields)
 
 
+def steal_percent(since: tuple[int, int]) -> float:
+    """The steal time since `since` (a `cpu_times()` reading), in % of the CPU time."""
+    steal, total = cpu_times()
+    return round(100.0 * (steal - since[0]) / max(total - since[1], 1), 2)
+
+
 def demo_in(tree: Path, args: list[str]) -> tuple[subprocess.CompletedProcess[str], float]:
     """`teleop demo ARGS` from tree's .venv and code (run in tree, so a checkout sharing another's venv runs its
     own code); the finished process and the steal time over it (% of the CPU time)."""
-    steal0, total0 = cpu_times()
+    start = cpu_times()
     proc = subprocess.run([str(tree / ".venv" / "bin" / "python"), "-m", "teleop", "demo", *args], cwd=tree,
                           capture_output=True, text=True)  # fmt: skip
-    steal1, total1 = cpu_times()
-    return proc, round(100.0 * (steal1 - steal0) / max(total1 - total0, 1), 2)
+    return proc, steal_percent(start)
 
 
 def run_demo(tree: Path, rate: float, duration: float, delay_ms: float, out: Path) -> dict:

@@ -20,7 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from cycle_budget import cpu_times  # bench/, beside this script
+from cycle_budget import cpu_times, steal_percent  # bench/, beside this script
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -80,8 +80,9 @@ def measure(tree: Path, duration_s: float) -> dict:
     }
 
 
-def best(runs: list[dict]) -> dict:
-    """The best (smallest) time of each figure over the rounds, with the speed-ups it gives."""
+def best(runs: list[dict], duration_s: float) -> dict:
+    """The best (smallest) time of each figure over the rounds, with the speed-ups it gives for runs of
+    duration_s (s)."""
     out: dict = {"in_process": {}}
     for case in runs[0]["in_process"]:
         figures = [r["in_process"][case] for r in runs]
@@ -89,13 +90,13 @@ def best(runs: list[dict]) -> dict:
         out["in_process"][case] = {
             "wall_s_best": wall, "cpu_s_best": cpu, "cpu_s_all": [f["cpu_s_best"] for f in figures],
             "steps": figures[0]["steps"],
-            "speedup_vs_real_time_wall": round(runs[0]["duration_s"] / wall, 1),
-            "speedup_vs_real_time_cpu": round(runs[0]["duration_s"] / cpu, 1),
+            "speedup_vs_real_time_wall": round(duration_s / wall, 1),
+            "speedup_vs_real_time_cpu": round(duration_s / cpu, 1),
         }  # fmt: skip
     for name in ("teleop_simulate", "teleop_simulate_no_plots"):
         walls = [r[name] for r in runs]
         out[name] = {"wall_s_best": min(walls), "wall_s_all": walls,
-                     "speedup_vs_real_time": round(runs[0]["duration_s"] / min(walls), 1)}  # fmt: skip
+                     "speedup_vs_real_time": round(duration_s / min(walls), 1)}  # fmt: skip
     return out
 
 
@@ -112,13 +113,13 @@ def main() -> None:
     out: dict = {"duration_s": args.duration, "cpu_count": os.cpu_count(), "load_avg_1min": os.getloadavg()[0]}
     trees = ([("baseline", Path(args.baseline).resolve())] if args.baseline else []) + [("this", REPO)]
     runs: dict[str, list[dict]] = {name: [] for name, _ in trees}
-    steal0, total0 = cpu_times()
+    start = cpu_times()
     for _ in range(args.repeat):  # the trees alternate, so that a change of the host's load hits both
         for name, tree in trees:
-            runs[name].append({"duration_s": args.duration, **measure(tree, args.duration)})
-    steal1, total1 = cpu_times()
+            runs[name].append(measure(tree, args.duration))
+    steal = steal_percent(start)
     for name, tree in trees:
-        out[name] = {"path": str(tree), **best(runs[name])}
+        out[name] = {"path": str(tree), **best(runs[name], args.duration)}
     if args.baseline:
         base, this = out["baseline"]["in_process"], out["this"]["in_process"]
         out["in_process_speedup_cpu"] = {k: round(base[k]["cpu_s_best"] / this[k]["cpu_s_best"], 2) for k in this}
@@ -126,7 +127,7 @@ def main() -> None:
             k: round(out["baseline"][k]["wall_s_best"] / out["this"][k]["wall_s_best"], 2)
             for k in ("teleop_simulate", "teleop_simulate_no_plots")
         }
-    out["steal_percent"] = round(100.0 * (steal1 - steal0) / max(total1 - total0, 1), 2)
+    out["steal_percent"] = steal
     out["load_avg_1min_after"] = os.getloadavg()[0]
     json.dump(out, sys.stdout, indent=2)
     print()
