@@ -144,7 +144,8 @@ class DriveScaling:
         """The largest force (N) the drive applies: 0x6072 max torque."""
         return self.max_torque_permille * self.rated_force_n / 1000.0
 
-    # SI -> drive integers
+    # SI -> drive integers; the I32 saturation is written out, not called: every sample of the drive and the
+    # engine takes both
     def position_counts(self, position_m: float) -> int:
         counts = round(position_m * self.increments_per_m)
         return -I32_MAX if counts < -I32_MAX else I32_MAX if counts > I32_MAX else counts
